@@ -1,0 +1,540 @@
+"""Build ``models/<name>`` into ``fmus/<name>.fmu`` (FMI 2.0) and ``fmus/<name>-fmi3.fmu``.
+
+One model description (``models/<name>/model.toml``) plus the cell file
+(``cosim/data/*.toml``) generate everything that would otherwise be typed twice:
+``model_config.h/.c`` (value references, start values, tables), the FMI 2.0 and 3.0
+``modelDescription.xml`` and the FMI 3.0 ``buildDescription.xml``. The C sources are
+compiled with the system C compiler (strict warnings as errors) against the FMI
+headers that fmpy ships, zipped, and checked with ``fmpy.validate_fmu``. An FMU is
+rebuilt only when one of its inputs changed (a content hash kept in the zip comment).
+"""
+from __future__ import annotations
+
+import hashlib
+import os
+import platform
+import re
+import shutil
+import subprocess
+import sys
+import tempfile
+import tomllib
+import uuid
+import zipfile
+from dataclasses import dataclass, field
+from pathlib import Path
+from types import SimpleNamespace
+from xml.etree import ElementTree as ET
+
+from . import __version__
+from .cell import cell_file_path, load_raw
+
+REPO_ROOT = Path(__file__).resolve().parent.parent
+MODELS_DIR = REPO_ROOT / "models"
+FMI_GLUE_DIR = MODELS_DIR / "fmi"
+FMUS_DIR = REPO_ROOT / "fmus"
+GLUE_SOURCES = ("instance.c", "solver.c")
+GLUE_HEADERS = ("model_api.h",)
+
+# Co-Simulation integrator settings compiled into the binary (see models/fmi/solver.c)
+CS_SETTINGS = {"CS_RTOL": 1e-9, "CS_FIRST_STEP": 1.0, "CS_MAX_STEP": 600.0, "CS_MAX_STEPS": 1000000}
+
+CAUSALITIES = ("parameter", "input", "output", "local", "independent")
+VARIABILITIES = ("constant", "fixed", "tunable", "discrete", "continuous")
+
+
+class BuildError(RuntimeError):
+    """The model files are inconsistent or the C build failed."""
+
+
+# --------------------------------------------------------------------------- units
+_BASE = ("kg", "m", "s", "A", "K", "mol", "cd", "rad")
+_ATOMIC_UNITS = {  # exponents of (kg, m, s, A, K), factor
+    "1": ((0, 0, 0, 0, 0), 1.0), "s": ((0, 0, 1, 0, 0), 1.0), "kg": ((1, 0, 0, 0, 0), 1.0),
+    "m2": ((0, 2, 0, 0, 0), 1.0), "K": ((0, 0, 0, 0, 1), 1.0), "A": ((0, 0, 0, 1, 0), 1.0),
+    "C": ((0, 0, 1, 1, 0), 1.0), "V": ((1, 2, -3, -1, 0), 1.0), "Ohm": ((1, 2, -3, -2, 0), 1.0),
+    "F": ((-1, -2, 4, 2, 0), 1.0), "W": ((1, 2, -3, 0, 0), 1.0), "J": ((1, 2, -2, 0, 0), 1.0),
+    "Ah": ((0, 0, 1, 1, 0), 3600.0),
+}
+
+
+def unit_base(unit: str) -> tuple[tuple[int, ...], float]:
+    """Base-unit exponents (kg, m, s, A, K) and factor of 'a.b/(c.d)' style units."""
+    m = re.fullmatch(r"([^/]+)(?:/\(?([^)]*)\)?)?", unit)
+    if not m:
+        raise BuildError(f"unit {unit!r}: cannot parse")
+    exps = [0] * 5
+    factor = 1.0
+    for sign, part in ((1, m.group(1)), (-1, m.group(2) or "")):
+        for tok in filter(None, part.split(".")):
+            if tok not in _ATOMIC_UNITS:
+                raise BuildError(f"unit {unit!r}: unknown unit {tok!r} (known: {sorted(_ATOMIC_UNITS)})")
+            e, f = _ATOMIC_UNITS[tok]
+            exps = [a + sign * b for a, b in zip(exps, e)]
+            factor *= f ** sign
+    return tuple(exps), factor
+
+
+# --------------------------------------------------------------------------- model
+@dataclass
+class Variable:
+    name: str
+    vr: int
+    causality: str
+    variability: str
+    type: str = "Real"
+    initial: str | None = None
+    unit: str | None = None
+    start: float | bool | None = None
+    min: float | None = None
+    max: float | None = None
+    nominal: float | None = None
+    description: str = ""
+    state: bool = False
+    derivative_of: str | None = None
+    depends: list[str] = field(default_factory=list)
+
+    @property
+    def c_name(self) -> str:
+        return re.sub(r"\W+", "_", self.name).strip("_")
+
+
+@dataclass
+class Model:
+    identifier: str
+    description: str
+    directory: Path
+    sources: list[str]
+    variables: list[Variable]
+    tables: dict[str, list[float]]
+    default_experiment: dict
+    input_files: list[Path]
+
+    def var(self, name: str) -> Variable:
+        for v in self.variables:
+            if v.name == name:
+                return v
+        raise BuildError(f"{self.directory / 'model.toml'}: unknown variable {name!r}")
+
+    @property
+    def states(self) -> list[Variable]:
+        return [v for v in self.variables if v.state]
+
+    def derivative(self, state: Variable) -> Variable:
+        for v in self.variables:
+            if v.derivative_of == state.name:
+                return v
+        raise BuildError(f"{self.directory / 'model.toml'}: state {state.name!r} has no derivative variable")
+
+
+def _eval_start(expr, cell: dict, where: str):
+    """A number, bool, or '=expr' over the cell file's sections (e.g. '=1/electrical.capacity_C')."""
+    if not isinstance(expr, str):
+        return expr
+    if not expr.startswith("="):
+        raise BuildError(f"{where}: start {expr!r} must be a number or '=expression'")
+    ns = {k: SimpleNamespace(**v) if isinstance(v, dict) else v for k, v in cell.items()}
+    try:
+        return float(eval(expr[1:], {"__builtins__": {}}, ns))  # noqa: S307 - trusted repo file
+    except Exception as exc:  # the message names the file and the variable
+        raise BuildError(f"{where}: cannot evaluate start {expr!r}: {exc}") from None
+
+
+def load_model(name: str = "battery") -> Model:
+    """Read and check ``models/<name>/model.toml`` against the cell file it names."""
+    directory = MODELS_DIR / name
+    path = directory / "model.toml"
+    with open(path, "rb") as fh:
+        raw = tomllib.load(fh)
+    head = raw["model"]
+    cell_path = cell_file_path(head["cell_file"])
+    cell = load_raw(cell_path)
+    allowed = set(Variable.__dataclass_fields__) - {"vr"}
+    variables = []
+    for k, item in enumerate(raw["variable"], start=1):
+        unknown = set(item) - allowed
+        where = f"{path}: variable {item.get('name', k)!r}"
+        if unknown:
+            raise BuildError(f"{where}: unknown keys {sorted(unknown)}")
+        causality = item["causality"]
+        if causality not in CAUSALITIES:
+            raise BuildError(f"{where}: causality {causality!r} not in {CAUSALITIES}")
+        variability = item.get("variability", "continuous" if item.get("type", "Real") == "Real" else "discrete")
+        if item.get("type") == "Boolean" and variability == "continuous":
+            raise BuildError(f"{where}: a Boolean cannot be continuous")
+        v = Variable(vr=k, variability=variability, **{kk: vv for kk, vv in item.items() if kk != "variability"})
+        v.start = _eval_start(v.start, cell, where)
+        variables.append(v)
+    tables = {}
+    for cname, (key, scale) in raw.get("tables", {}).items():
+        section, _, entry = key.partition(".")
+        tables[cname] = [float(x) * scale for x in cell[section][entry]]
+    model = Model(
+        identifier=head["identifier"], description=head["description"], directory=directory,
+        sources=list(head["sources"]), variables=variables, tables=tables,
+        default_experiment=dict(head.get("default_experiment", {})),
+        input_files=[path, cell_path],
+    )
+    names = [v.name for v in variables]
+    if len(set(names)) != len(names):
+        raise BuildError(f"{path}: duplicate variable names")
+    for v in variables:
+        for d in v.depends:
+            model.var(d)
+        if v.state:
+            model.derivative(v)
+    return model
+
+
+# --------------------------------------------------------------------------- generated C
+def instantiation_token(model: Model, payload: str) -> str:
+    return "{" + str(uuid.uuid5(uuid.NAMESPACE_URL, model.identifier + payload)) + "}"
+
+
+def _c_double(x) -> str:
+    return repr(float(x))
+
+
+def generate_config(model: Model, token: str) -> tuple[str, str]:
+    """model_config.h and model_config.c for the model."""
+    n_vr = max(v.vr for v in model.variables) + 1
+    states = model.states
+    h = [
+        "/* Generated by cosim/build.py from model.toml and the cell file: do not edit. */",
+        "#ifndef MODEL_CONFIG_H", "#define MODEL_CONFIG_H", "",
+        f'#define MODEL_IDENTIFIER_STRING "{model.identifier}"',
+        f'#define INSTANTIATION_TOKEN "{token}"',
+        f"#define N_VR {n_vr}", f"#define N_STATES {len(states)}",
+    ]
+    for k, v in CS_SETTINGS.items():
+        h.append(f"#define {k} {v!r}")
+    h += ["", "enum { TYPE_REAL, TYPE_BOOLEAN };",
+          "enum { " + ", ".join(f"CAUS_{c.upper()}" for c in CAUSALITIES) + " };",
+          "enum { " + ", ".join(f"VARIAB_{c.upper()}" for c in VARIABILITIES) + " };", "",
+          "#define VR_time 0"]
+    for v in model.variables:
+        h.append(f"#define VR_{v.c_name} {v.vr}")
+    h += ["", "extern const double VAR_START[N_VR];", "extern const unsigned char VAR_TYPE[N_VR];",
+          "extern const unsigned char VAR_CAUSALITY[N_VR];", "extern const unsigned char VAR_VARIABILITY[N_VR];",
+          "extern const unsigned char VAR_HAS_START[N_VR];", "extern const char *const VAR_NAME[N_VR];",
+          "extern const unsigned STATE_VR[N_STATES];", "extern const unsigned DER_VR[N_STATES];",
+          "extern const double STATE_NOMINAL[N_STATES];"]
+    lengths = {len(t) for t in model.tables.values()}
+    if len(lengths) > 1:
+        raise BuildError(f"{model.directory}: tables must have the same length")
+    if model.tables:
+        h.append(f"#define TABLE_LEN {lengths.pop()}")
+        for name in model.tables:
+            h.append(f"extern const double {name}[TABLE_LEN];")
+    h += ["", "#endif", ""]
+
+    by_vr = {v.vr: v for v in model.variables}
+
+    def column(fn, default):
+        return ", ".join(fn(by_vr[i]) if i in by_vr else default for i in range(n_vr))
+
+    c = ["/* Generated by cosim/build.py from model.toml and the cell file: do not edit. */",
+         '#include <stddef.h>', '#include "model_config.h"', "",
+         "const double VAR_START[N_VR] = {" + column(
+             lambda v: _c_double(0.0 if v.start is None else float(v.start)), "0.0") + "};",
+         "const unsigned char VAR_TYPE[N_VR] = {" + column(
+             lambda v: "TYPE_BOOLEAN" if v.type == "Boolean" else "TYPE_REAL", "TYPE_REAL") + "};",
+         "const unsigned char VAR_CAUSALITY[N_VR] = {" + column(
+             lambda v: f"CAUS_{v.causality.upper()}", "CAUS_INDEPENDENT") + "};",
+         "const unsigned char VAR_VARIABILITY[N_VR] = {" + column(
+             lambda v: f"VARIAB_{v.variability.upper()}", "VARIAB_CONTINUOUS") + "};",
+         "const unsigned char VAR_HAS_START[N_VR] = {" + column(
+             lambda v: "1" if v.start is not None else "0", "0") + "};",
+         "const char *const VAR_NAME[N_VR] = {" + ", ".join(
+             f'"{by_vr[i].name}"' if i in by_vr else ('"time"' if i == 0 else "NULL") for i in range(n_vr)) + "};",
+         "const unsigned STATE_VR[N_STATES] = {" + ", ".join(str(s.vr) for s in states) + "};",
+         "const unsigned DER_VR[N_STATES] = {" + ", ".join(str(model.derivative(s).vr) for s in states) + "};",
+         "const double STATE_NOMINAL[N_STATES] = {" + ", ".join(
+             _c_double(s.nominal or 1.0) for s in states) + "};"]
+    for name, values in model.tables.items():
+        c.append(f"const double {name}[TABLE_LEN] = {{" + ", ".join(_c_double(x) for x in values) + "};")
+    return "\n".join(h), "\n".join(c) + "\n"
+
+
+# --------------------------------------------------------------------------- XML
+def _fmt(x) -> str:
+    if isinstance(x, bool):
+        return "true" if x else "false"
+    return repr(float(x))
+
+
+def _unit_definitions(model: Model, parent: ET.Element) -> None:
+    units = ET.SubElement(parent, "UnitDefinitions")
+    for name in sorted({v.unit for v in model.variables if v.unit}):
+        exps, factor = unit_base(name)
+        u = ET.SubElement(units, "Unit", name=name)
+        attrs = {b: str(e) for b, e in zip(_BASE, exps) if e}
+        if factor != 1.0:
+            attrs["factor"] = _fmt(factor)
+        ET.SubElement(u, "BaseUnit", **attrs)
+
+
+def _default_experiment(model: Model, parent: ET.Element) -> None:
+    ET.SubElement(parent, "DefaultExperiment", **{k: _fmt(v) for k, v in model.default_experiment.items()})
+
+
+def _log_categories(parent: ET.Element) -> None:
+    cats = ET.SubElement(parent, "LogCategories")
+    for name, text in (("logStatusError", "Errors: bad inputs, non-physical states"),
+                       ("logStatusWarning", "Warnings")):
+        ET.SubElement(cats, "Category", name=name, description=text)
+
+
+def _real_attrs(v: Variable) -> dict:
+    a = {}
+    if v.unit:
+        a["unit"] = v.unit
+    if v.start is not None:
+        a["start"] = _fmt(v.start)
+    for key in ("min", "max", "nominal"):
+        if getattr(v, key) is not None:
+            a[key] = _fmt(getattr(v, key))
+    return a
+
+
+def _serialize(root: ET.Element) -> str:
+    ET.indent(root, space="  ")
+    return '<?xml version="1.0" encoding="UTF-8"?>\n' + ET.tostring(root, encoding="unicode") + "\n"
+
+
+def model_description_fmi2(model: Model, token: str, sources: list[str]) -> str:
+    root = ET.Element("fmiModelDescription", fmiVersion="2.0", modelName=model.identifier, guid=token,
+                      description=model.description, generationTool=f"battery-cosim {__version__}",
+                      variableNamingConvention="flat", numberOfEventIndicators="0")
+    for tag, extra in (("ModelExchange", {}), ("CoSimulation", {"canHandleVariableCommunicationStepSize": "true"})):
+        el = ET.SubElement(root, tag, modelIdentifier=model.identifier, canGetAndSetFMUstate="true",
+                           canSerializeFMUstate="true", **extra)
+        files = ET.SubElement(el, "SourceFiles")
+        for s in sources:
+            ET.SubElement(files, "File", name=s)
+    _unit_definitions(model, root)
+    _log_categories(root)
+    _default_experiment(model, root)
+    mv = ET.SubElement(root, "ModelVariables")
+    index = {}
+    for k, v in enumerate(model.variables, start=1):
+        index[v.name] = k
+        attrs = {"name": v.name, "valueReference": str(v.vr), "description": v.description,
+                 "causality": v.causality, "variability": v.variability}
+        if v.initial:
+            attrs["initial"] = v.initial
+        sv = ET.SubElement(mv, "ScalarVariable", **attrs)
+        if v.type == "Boolean":
+            ET.SubElement(sv, "Boolean", start=_fmt(bool(v.start)))
+        else:
+            ra = _real_attrs(v)
+            if v.derivative_of:
+                ra["derivative"] = str(model.variables.index(model.var(v.derivative_of)) + 1)
+            ET.SubElement(sv, "Real", **ra)
+    ms = ET.SubElement(root, "ModelStructure")
+    outs = ET.SubElement(ms, "Outputs")
+    for v in model.variables:
+        if v.causality == "output":
+            ET.SubElement(outs, "Unknown", index=str(index[v.name]),
+                          dependencies=" ".join(str(index[d]) for d in v.depends))
+    ders = ET.SubElement(ms, "Derivatives")
+    for s in model.states:
+        d = model.derivative(s)
+        ET.SubElement(ders, "Unknown", index=str(index[d.name]),
+                      dependencies=" ".join(str(index[x]) for x in d.depends))
+    init = ET.SubElement(ms, "InitialUnknowns")
+    for v in model.variables:
+        if (v.causality == "output" and v.initial in (None, "calculated", "approx")) or v.derivative_of:
+            ET.SubElement(init, "Unknown", index=str(index[v.name]))
+    return _serialize(root)
+
+
+def model_description_fmi3(model: Model, token: str) -> str:
+    root = ET.Element("fmiModelDescription", fmiVersion="3.0", modelName=model.identifier,
+                      instantiationToken=token, description=model.description,
+                      generationTool=f"battery-cosim {__version__}", variableNamingConvention="flat")
+    common = {"modelIdentifier": model.identifier, "canGetAndSetFMUState": "true", "canSerializeFMUState": "true"}
+    ET.SubElement(root, "ModelExchange", **common)
+    ET.SubElement(root, "CoSimulation", **common, canHandleVariableCommunicationStepSize="true")
+    _unit_definitions(model, root)
+    _log_categories(root)
+    _default_experiment(model, root)
+    mv = ET.SubElement(root, "ModelVariables")
+    ET.SubElement(mv, "Float64", name="time", valueReference="0", causality="independent",
+                  variability="continuous", description="Simulation time")
+    for v in model.variables:
+        attrs = {"name": v.name, "valueReference": str(v.vr), "description": v.description,
+                 "causality": v.causality, "variability": v.variability}
+        if v.initial:
+            attrs["initial"] = v.initial
+        if v.type == "Boolean":
+            ET.SubElement(mv, "Boolean", **attrs, start=_fmt(bool(v.start)))
+        else:
+            attrs.update(_real_attrs(v))
+            if v.derivative_of:
+                attrs["derivative"] = str(model.var(v.derivative_of).vr)
+            ET.SubElement(mv, "Float64", **attrs)
+    ms = ET.SubElement(root, "ModelStructure")
+    vr = {v.name: v.vr for v in model.variables}
+    for v in model.variables:
+        if v.causality == "output":
+            ET.SubElement(ms, "Output", valueReference=str(v.vr), dependencies=" ".join(str(vr[d]) for d in v.depends))
+    for s in model.states:
+        d = model.derivative(s)
+        ET.SubElement(ms, "ContinuousStateDerivative", valueReference=str(d.vr),
+                      dependencies=" ".join(str(vr[x]) for x in d.depends))
+    for v in model.variables:
+        if (v.causality == "output" and v.initial in (None, "calculated", "approx")) or v.derivative_of:
+            ET.SubElement(ms, "InitialUnknown", valueReference=str(v.vr))
+    return _serialize(root)
+
+
+def build_description_fmi3(model: Model, sources: list[str]) -> str:
+    root = ET.Element("fmiBuildDescription", fmiVersion="3.0")
+    cfg = ET.SubElement(root, "BuildConfiguration", modelIdentifier=model.identifier)
+    fs = ET.SubElement(cfg, "SourceFileSet", language="C99")
+    for s in sources:
+        ET.SubElement(fs, "SourceFile", name=s)
+    return _serialize(root)
+
+
+# --------------------------------------------------------------------------- compile + package
+def fmi_include_dir() -> Path:
+    """Standard FMI headers from the installed fmpy package (not copied into the repo)."""
+    import fmpy
+
+    d = Path(fmpy.__file__).parent / "c-code"
+    if not (d / "fmi2Functions.h").exists() or not (d / "fmi3Functions.h").exists():
+        raise BuildError(f"FMI headers not found in {d}; install fmpy >= 0.3.20")
+    return d
+
+
+def platform_dirs() -> tuple[str, str]:
+    """(FMI 2.0, FMI 3.0) binaries folder names of this platform."""
+    machine = platform.machine().lower()
+    arch3 = {"amd64": "x86_64", "x86_64": "x86_64", "aarch64": "aarch64", "arm64": "aarch64"}.get(machine, machine)
+    if sys.platform.startswith("linux"):
+        return ("linux64" if arch3 in ("x86_64", "aarch64") else "linux32"), f"{arch3}-linux"
+    if sys.platform == "darwin":
+        return "darwin64", f"{arch3}-darwin"
+    raise BuildError(f"building FMUs on {sys.platform} is not supported by cosim build (use the FMU sources)")
+
+
+def compile_shared_library(sources: list[Path], include_dirs: list[Path], output: Path) -> None:
+    """Compile C sources into a shared library with warnings as errors."""
+    cc = os.environ.get("CC", "cc")
+    if shutil.which(cc) is None:
+        raise BuildError(f"C compiler {cc!r} not found (set CC or install gcc)")
+    cmd = [cc, "-std=c99", "-O2", "-fPIC", "-shared", "-fvisibility=hidden",
+           "-Wall", "-Wextra", "-Wpedantic", "-Wshadow", "-Werror"]
+    cmd += [f"-I{d}" for d in include_dirs] + [str(s) for s in sources] + ["-o", str(output), "-lm"]
+    proc = subprocess.run(cmd, capture_output=True, text=True)
+    if proc.returncode != 0:
+        raise BuildError("C build failed:\n" + " ".join(cmd) + "\n" + proc.stdout + proc.stderr)
+
+
+def _input_hash(model: Model, fmi_version: str) -> str:
+    h = hashlib.sha256(f"{__version__}|{fmi_version}|{CS_SETTINGS}".encode())
+    files = list(model.input_files) + [Path(__file__)]
+    files += [model.directory / s for s in model.sources]
+    files += sorted(FMI_GLUE_DIR.glob("*.[ch]"))
+    for f in files:
+        h.update(f.name.encode())
+        h.update(f.read_bytes())
+    return h.hexdigest()
+
+
+def fmu_path(name: str = "battery", fmi_version: str = "2.0", out_dir: Path | None = None) -> Path:
+    model_id = load_model(name).identifier
+    suffix = "" if fmi_version == "2.0" else "-fmi3"
+    return Path(out_dir or FMUS_DIR) / f"{model_id}{suffix}.fmu"
+
+
+def build_fmu(name: str = "battery", fmi_version: str = "2.0", out_dir: Path | None = None,
+              force: bool = False) -> Path:
+    """Build one FMU; returns its path. Skips the build when nothing changed."""
+    if fmi_version not in ("2.0", "3.0"):
+        raise BuildError(f"fmi_version {fmi_version!r} must be '2.0' or '3.0'")
+    model = load_model(name)
+    target = fmu_path(name, fmi_version, out_dir)
+    digest = _input_hash(model, fmi_version)
+    if not force and target.exists():
+        try:
+            with zipfile.ZipFile(target) as zf:
+                if zf.comment.decode(errors="replace") == digest:
+                    return target
+        except zipfile.BadZipFile:
+            pass
+
+    glue = "fmi2.c" if fmi_version == "2.0" else "fmi3.c"
+    source_names = list(model.sources) + list(GLUE_SOURCES) + [glue, "model_config.c"]
+    token = instantiation_token(model, digest)
+    config_h, config_c = generate_config(model, token)
+
+    with tempfile.TemporaryDirectory(prefix="cosim-build-") as tmp:
+        root = Path(tmp) / "fmu"
+        src = root / "sources"
+        src.mkdir(parents=True)
+        for s in model.sources:
+            shutil.copy2(model.directory / s, src / s)
+        for s in list(GLUE_SOURCES) + [glue] + list(GLUE_HEADERS):
+            shutil.copy2(FMI_GLUE_DIR / s, src / s)
+        (src / "model_config.h").write_text(config_h)
+        (src / "model_config.c").write_text(config_c)
+        if fmi_version == "2.0":
+            md = model_description_fmi2(model, token, source_names)
+        else:
+            md = model_description_fmi3(model, token)
+            (src / "buildDescription.xml").write_text(build_description_fmi3(model, source_names))
+        (root / "modelDescription.xml").write_text(md)
+        plat2, plat3 = platform_dirs()
+        bin_dir = root / "binaries" / (plat2 if fmi_version == "2.0" else plat3)
+        bin_dir.mkdir(parents=True)
+        ext = ".dylib" if sys.platform == "darwin" else ".so"
+        compile_shared_library([src / s for s in source_names], [src, fmi_include_dir()],
+                               bin_dir / f"{model.identifier}{ext}")
+        doc = root / "documentation"
+        doc.mkdir()
+        readme = model.directory / "README.md"
+        if readme.exists():
+            shutil.copy2(readme, doc / "index.md")
+
+        target.parent.mkdir(parents=True, exist_ok=True)
+        partial = target.with_suffix(".fmu.partial")
+        with zipfile.ZipFile(partial, "w", zipfile.ZIP_DEFLATED) as zf:
+            for f in sorted(root.rglob("*")):
+                if f.is_file():
+                    zf.write(f, f.relative_to(root).as_posix())
+            zf.comment = digest.encode()
+    problems = validate(partial)
+    if problems:
+        partial.unlink()
+        raise BuildError(f"{target.name}: fmpy.validate_fmu reports:\n  " + "\n  ".join(problems))
+    os.replace(partial, target)
+    return target
+
+
+def validate(path: Path) -> list[str]:
+    from fmpy.validation import validate_fmu
+
+    return validate_fmu(str(path))
+
+
+def build_all(force: bool = False, out_dir: Path | None = None) -> list[Path]:
+    """Build every model under models/ (folders with a model.toml), FMI 2.0 and 3.0."""
+    paths = []
+    for d in sorted(MODELS_DIR.iterdir()):
+        if (d / "model.toml").exists():
+            for version in ("2.0", "3.0"):
+                paths.append(build_fmu(d.name, version, out_dir=out_dir, force=force))
+    return paths
+
+
+def ensure_fmus() -> dict[str, Path]:
+    """Build the plant FMUs if missing or stale; {'2.0': path, '3.0': path}."""
+    return {v: build_fmu("battery", v) for v in ("2.0", "3.0")}
+
+
+if __name__ == "__main__":
+    for p in build_all(force="--force" in sys.argv):
+        print(p)
