@@ -535,6 +535,64 @@ def ensure_fmus() -> dict[str, Path]:
     return {v: build_fmu("battery", v) for v in ("2.0", "3.0")}
 
 
+# --------------------------------------------------------------------------- reference result
+REFERENCE_DECIMATION = 10  # the committed reference keeps every 10th communication point
+
+
+def simulate_reference(fmu: Path, model_name: str = "battery"):
+    """Run the model's default experiment (Co-Simulation, FMI 2.0) with ``<Id>_in.csv``
+    inputs held over each step; returns a structured array of time and all outputs,
+    in the FMI cross-check layout."""
+    import numpy as np
+    from fmpy import extract, read_model_description
+    from fmpy.fmi2 import FMU2Slave
+
+    model = load_model(model_name)
+    inputs = np.genfromtxt(model.directory / f"{model.identifier}_in.csv", delimiter=",", names=True)
+    names = [n for n in inputs.dtype.names if n != "time"]
+    outputs = [v.name for v in model.variables if v.causality == "output"]
+    exp = model.default_experiment
+    md = read_model_description(str(fmu))
+    vr = {v.name: v.valueReference for v in md.modelVariables}
+    in_vrs, out_vrs = [vr[n] for n in names], [vr[n] for n in outputs]
+    t0, h = float(exp["startTime"]), float(exp["stepSize"])
+    n = int(round((float(exp["stopTime"]) - t0) / h))
+    result = np.zeros(n + 1, dtype=[("time", float)] + [(o, float) for o in outputs])
+    unzip = extract(str(fmu))
+    slave = FMU2Slave(guid=md.guid, unzipDirectory=unzip, modelIdentifier=md.coSimulation.modelIdentifier)
+    try:
+        slave.instantiate()
+        slave.setupExperiment(startTime=t0)
+        slave.enterInitializationMode()
+        slave.exitInitializationMode()
+        for k in range(n + 1):
+            t = t0 + k * h
+            row = inputs[np.searchsorted(inputs["time"], t + 1e-9 * h, side="right") - 1]
+            slave.setReal(in_vrs, [float(row[c]) for c in names])
+            result[k] = (t, *slave.getReal(out_vrs))
+            if k < n:
+                slave.doStep(currentCommunicationPoint=t, communicationStepSize=h)
+        slave.terminate()
+    finally:
+        slave.freeInstance()
+        shutil.rmtree(unzip, ignore_errors=True)
+    return result
+
+
+def write_reference(model_name: str = "battery") -> Path:
+    """Regenerate ``models/<name>/<Id>_ref.csv`` from the FMI 2.0 FMU (after a reviewed change)."""
+    import numpy as np
+
+    model = load_model(model_name)
+    res = simulate_reference(build_fmu(model_name, "2.0"), model_name)[::REFERENCE_DECIMATION]
+    out = model.directory / f"{model.identifier}_ref.csv"
+    np.savetxt(out, np.column_stack([res[n] for n in res.dtype.names]), delimiter=",",
+               header=",".join(res.dtype.names), comments="", fmt="%.13g")
+    return out
+
+
 if __name__ == "__main__":
     for p in build_all(force="--force" in sys.argv):
         print(p)
+    if "--reference" in sys.argv:
+        print(write_reference())

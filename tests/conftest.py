@@ -1,0 +1,22 @@
+"""Shared fixtures: the plant FMUs are built once per test session (cosim build)."""
+import pytest
+
+from cosim import build
+
+
+@pytest.fixture(scope="session")
+def battery_fmus():
+    """{'2.0': path, '3.0': path} of the plant FMUs, built if missing or stale."""
+    return build.ensure_fmus()
+
+
+@pytest.fixture(scope="session")
+def battery_fmu(battery_fmus):
+    """Path of the FMI 2.0 plant FMU (Co-Simulation + Model Exchange)."""
+    return battery_fmus["2.0"]
+
+
+@pytest.fixture(scope="session")
+def battery_fmu3(battery_fmus):
+    """Path of the FMI 3.0 plant FMU (Co-Simulation + Model Exchange)."""
+    return battery_fmus["3.0"]
