@@ -1,0 +1,1237 @@
+"""Co-simulation master: blocks, connections, schedule, stepping, events, stop rules.
+
+Semantics
+=========
+
+Time grid. The system has a base step ``h`` [s] and start time ``t0``; time is an
+integer tick count ``k`` with ``t_k = t0 + k*h`` (never accumulated). Every block has a
+period that is an integer multiple ``p`` of ``h`` and is called at the ticks with
+``k % p == 0`` (with ``dt = p*h``); between its ticks its outputs are held.
+
+Two kinds of blocks, by how their outputs relate to their inputs at the same tick:
+
+* *feedthrough* blocks (Python blocks with ``feedthrough`` true or a set of inputs,
+  FMU blocks with ``direct_feedthrough=True``): ``step(t, dt, u(t))`` returns the
+  outputs at t, held over [t, t + dt). A controller is one.
+* *state* blocks (everything else, including every FMU block by default):
+  ``step(t, dt, u(t))`` advances from t to t + dt with the inputs held and returns the
+  outputs at t + dt, which other blocks see from the block's next tick on. A
+  Co-Simulation FMU is stepped as set inputs / doStep(t, dt) / get outputs, so its
+  outputs at tick t are those at communication point t computed with the inputs held
+  over the previous interval; a Model Exchange FMU is integrated the same way.
+
+One tick k, in this order:
+
+1. scheduled events of tick k are applied;
+2. state blocks with ``p > 1`` due at k publish the outputs of their previous step;
+3. feedthrough blocks due at k run in topological order of the direct-feedthrough
+   graph: gather inputs (current values, through the port mappings), step, publish;
+4. the inputs of the state blocks due at k are gathered (values at t_k);
+5. observers see the tick: the recorder row at t_k holds the state outputs at t_k,
+   the feedthrough outputs at t_k and the inputs at t_k; stop conditions are evaluated
+   on these values (a stop ends the run at t_k, before step 6, so no block has stepped
+   past the stop);
+6. state blocks due at k step from t_k to t_k + dt, in the order they were added.
+   Gauss-Seidel (default): a state block that comes after the state block feeding it,
+   with the same period, is stepped with that block's new output (at t_k + dt);
+   Jacobi (``method="jacobi"``): every state block is stepped with the inputs of
+   step 4, so the order of state blocks does not matter.
+
+The closed loop "charger controller (feedthrough) <-> plant CS FMU" therefore runs as:
+the controller reads V_t, T at t_k (plant outputs after its previous doStep), its
+command is applied to the plant over [t_k, t_k + h). A run to ``t_end`` executes ticks
+up to ``K = (t_end - t0)/h`` with step 6 of tick K left out; a later ``run`` continues
+with step 6 of tick K (``run(..., finish=False)`` keeps the blocks alive for that).
+
+Feedthrough and algebraic loops. The ordering graph has an edge ``a -> b`` for every
+connection from a feedthrough block a to a feedthrough block b; the edge is *direct*
+when the input of b acts directly on b's outputs (all inputs of a Python block with
+``feedthrough=True``; the listed ones for a collection; for an FMU block in
+direct-feedthrough mode the inputs its outputs depend on per ``<ModelStructure>``).
+A cycle of direct edges is an algebraic loop: :class:`AlgebraicLoopError` names the
+blocks and the connections. A cycle closed by a non-direct edge is cut there (that
+input sees the source's value of the previous tick); ``System.schedule()`` lists it.
+State blocks never take part in a loop: they break every cycle through them.
+
+ModelStructure of FMUs. In the default (sampled) mode the dependencies of the FMU
+outputs on its inputs are used for initialization only: blocks start in an order in
+which the blocks feeding an FMU input that its outputs depend on start first, so the
+outputs at t0 are consistent with those inputs; a cycle at t0 (controller <-> plant)
+is cut at the FMU, which is initialized with the inputs known so far (start values).
+With ``direct_feedthrough=True`` they also define the block's direct edges (above).
+
+Events are data: ``at(t, "block.var", x)`` sets, at the start of tick t, an
+unconnected input port (FMU or Python), any other FMU variable (tunable parameter, an
+input that is not a port) or an attribute of a Python block (restricted to its
+``parameters`` if it declares them). Stop conditions are ``(signal, op, value)`` tuples
+or callables ``fn(t, signals) -> bool``; the result says which fired and when.
+
+Errors. A failing FMU call raises :class:`FmuError` (block, FMI function, status,
+time, FMU message); an exception in a Python block becomes :class:`CosimError` naming
+the block. ``error.result`` holds what was recorded up to the failing tick, and the
+output file, if requested, is written before raising. Blocks are always finished.
+
+Speed. The tick loop is generated Python source compiled once per run: all signal
+values live in one ctypes double array, per-block index lists are unrolled into the
+code, FMUs are called through bound ctypes functions on that array, the recorder copies
+the array into a preallocated numpy chunk. The master allocates nothing per tick
+besides the floats Python creates anyway (Python blocks return their own tuples).
+"""
+from __future__ import annotations
+
+import ctypes
+import math
+import operator
+import sys
+import time as _time
+from dataclasses import dataclass
+from typing import Any, Callable, Iterable, Sequence
+
+import numpy as np
+
+from .blocks import Block
+from .ports import PortMap, check_connection
+from .recorder import Observer, Progress, Recorder, SignalView, write_csv
+
+__all__ = [
+    "System", "Result", "Event", "StopCondition", "StopInfo", "FiredEvent",
+    "CosimError", "FmuError", "AlgebraicLoopError", "FmuTerminate",
+]
+
+
+# ---- errors --------------------------------------------------------------------------------
+class CosimError(RuntimeError):
+    """A failed co-simulation. Attributes: ``block``, ``function``, ``status``, ``time``
+    [s], ``fmu_message`` and ``result`` (a :class:`Result` with what was recorded)."""
+
+    def __init__(self, message: str, *, block: str | None = None, function: str | None = None,
+                 status: str | None = None, time: float | None = None,
+                 fmu_message: str | None = None, result: "Result | None" = None):
+        super().__init__(message)
+        self.block = block
+        self.function = function
+        self.status = status
+        self.time = time
+        self.fmu_message = fmu_message
+        self.result = result
+
+
+class FmuError(CosimError):
+    """An FMI function returned Discard, Error or Fatal (or could not be called)."""
+
+
+class AlgebraicLoopError(CosimError, ValueError):
+    """A cycle of direct-feedthrough connections; ``blocks`` and ``connections`` name it."""
+
+    def __init__(self, message, blocks, connections):
+        super().__init__(message)
+        self.blocks = list(blocks)
+        self.connections = list(connections)
+
+
+class FmuTerminate(Exception):
+    """Internal: an FMU asked to terminate the simulation (becomes a stop)."""
+
+    def __init__(self, block: str, time: float):
+        super().__init__(f"{block} requested terminateSimulation at t = {time} s")
+        self.block = block
+        self.time = time
+
+
+# ---- data ------------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class Event:
+    """At time ``time`` [s] set ``target`` ("block.var") to ``value``."""
+
+    time: float
+    target: str
+    value: Any
+
+
+@dataclass(frozen=True)
+class FiredEvent:
+    time: float
+    target: str
+    value: Any
+
+
+_OPS = {">=": operator.ge, ">": operator.gt, "<=": operator.le, "<": operator.lt,
+        "==": operator.eq, "!=": operator.ne}
+
+
+@dataclass(frozen=True)
+class StopCondition:
+    """Stop when ``signal op value`` holds (e.g. ``("plant.SOC", ">=", 0.98)``) or when
+    ``func(t, signals)`` returns true. Evaluated at every tick (after the tick's outputs
+    are known); ``name`` labels it in the result."""
+
+    signal: str | None = None
+    op: str | None = None
+    value: float | None = None
+    func: Callable[[float, SignalView], bool] | None = None
+    name: str | None = None
+
+    def __post_init__(self):
+        if self.func is None:
+            if self.signal is None or self.op not in _OPS or self.value is None:
+                raise ValueError(f"stop condition needs (signal, op, value) with op in "
+                                 f"{list(_OPS)} or a callable; got {self.signal!r} {self.op!r} {self.value!r}")
+        if self.name is None:
+            object.__setattr__(self, "name", f"{self.signal} {self.op} {self.value!r}"
+                               if self.func is None else getattr(self.func, "__name__", "callable"))
+
+    @classmethod
+    def make(cls, spec) -> "StopCondition":
+        if isinstance(spec, StopCondition):
+            return spec
+        if callable(spec):
+            return cls(func=spec)
+        if isinstance(spec, (tuple, list)) and len(spec) in (3, 4):
+            return cls(spec[0], spec[1], float(spec[2]), name=spec[3] if len(spec) == 4 else None)
+        raise TypeError(f"cannot make a stop condition from {spec!r}")
+
+
+@dataclass(frozen=True)
+class StopInfo:
+    """Which stop condition fired (``name``, ``condition``), at time ``time`` [s], tick."""
+
+    name: str
+    time: float
+    tick: int
+    condition: StopCondition | None = None
+
+
+class Result:
+    """Outcome of :meth:`System.run`.
+
+    ``signals``: structured numpy array, field ``time`` [s] and one field per recorded
+    signal ("plant.SOC"); ``stop``: :class:`StopInfo` or None (ran to the end time);
+    ``events``: fired events; ``t_end``: last time reached [s]; ``error``: the
+    CosimError if the run failed.
+    """
+
+    def __init__(self, recorder: Recorder, stop, events, t_end, n_ticks, wall_time, error=None):
+        self._recorder = recorder
+        self._signals = None
+        self.stop: StopInfo | None = stop
+        self.events: list[FiredEvent] = list(events)
+        self.t_end = t_end
+        self.n_ticks = n_ticks
+        self.wall_time = wall_time
+        self.error = error
+
+    @property
+    def signals(self) -> np.ndarray:
+        if self._signals is None:
+            self._signals = self._recorder.structured()
+        return self._signals
+
+    @property
+    def names(self) -> list[str]:
+        return self._recorder.names
+
+    @property
+    def time(self) -> np.ndarray:
+        return self.signals["time"]
+
+    def __getitem__(self, name: str) -> np.ndarray:
+        try:
+            return self.signals[name]
+        except (ValueError, KeyError):
+            raise KeyError(f"signal {name!r} was not recorded; recorded: {', '.join(self.names)}") from None
+
+    def final(self, name: str) -> float:
+        """Last recorded value of ``name``."""
+        return float(self[name][-1])
+
+    def to_csv(self, path) -> None:
+        """Write the signals as CSV (FMI cross-check format, first column ``time``)."""
+        write_csv(path, self.signals)
+
+    def __len__(self):
+        return len(self.signals)
+
+    def __repr__(self):
+        s = f"stopped by {self.stop.name!r} at t={self.stop.time}" if self.stop else f"ran to t={self.t_end}"
+        return f"<Result {len(self)} samples x {len(self.names)} signals, {s}>"
+
+
+# ---- internal structures ------------------------------------------------------------------------
+class _B:
+    """Per-block build information."""
+
+    def __init__(self, idx, block):
+        self.idx = idx
+        self.block = block
+        self.name = block.name
+        self.inputs = tuple(block.inputs)
+        self.outputs = tuple(block.outputs)
+        self.is_fmu = hasattr(block, "_fast_ops")
+        ft = getattr(block, "feedthrough", False)
+        self.direct = self._inputs_of(ft)
+        self.is_ft = (ft is True or (bool(ft) and len(self.direct) > 0)
+                      or (self.is_fmu and bool(block.direct_feedthrough)))
+        init_ft = getattr(block, "init_feedthrough", ft)
+        self.init_direct = self._inputs_of(init_ft)
+        self.p = 1
+        self.dt = 0.0
+        self.out0 = self.in0 = self.pend0 = -1
+
+    def _inputs_of(self, ft):
+        if ft is True:
+            return frozenset(self.inputs)
+        if not ft:
+            return frozenset()
+        names = frozenset(ft)
+        bad = names - set(self.inputs)
+        if bad:
+            raise ValueError(f"block {self.name!r}: feedthrough names unknown inputs {sorted(bad)}")
+        return names
+
+
+@dataclass
+class _Conn:
+    src_b: int
+    src_port: str
+    src_slot: int
+    dst_b: int
+    dst_port: str
+    dst_slot: int
+    mapping: PortMap
+    src: str
+    dst: str
+
+
+class System:
+    """A co-simulation: blocks, connections, events, stop conditions, recorder.
+
+    ``step``: base step h [s]; ``start_time``: t0 [s]; ``method``: "gauss-seidel"
+    (default) or "jacobi" (see the module docstring for the exact semantics).
+    """
+
+    def __init__(self, step: float, *, start_time: float = 0.0, method: str = "gauss-seidel"):
+        if not (step > 0 and math.isfinite(step)):
+            raise ValueError(f"the base step must be positive and finite, got {step!r}")
+        m = method.lower().replace("_", "-")
+        if m in ("gs", "gauss-seidel", "gaussseidel"):
+            m = "gauss-seidel"
+        elif m not in ("jacobi",):
+            raise ValueError(f"method must be 'gauss-seidel' or 'jacobi', got {method!r}")
+        self.h = float(step)
+        self.t0 = float(start_time)
+        self.method = m
+        self.blocks: dict[str, Block] = {}
+        self._conn_specs: list[tuple[str, str, PortMap | None, bool]] = []
+        self._events: list[Event] = []
+        self._stops: list[StopCondition] = []
+        self.recorder = Recorder()
+        self.observers: list[Observer] = []
+        self._built = False
+        self._started = False
+        self._closed = False
+        self._k = 0  # next tick whose steps 1-5 are to run
+        self._pending_b = False  # step 6 of tick self._k - 1 still to run
+        self._fired: list[FiredEvent] = []
+        self._line_info: dict[str, dict[int, tuple[int, str]]] = {}
+
+    # ---- building ------------------------------------------------------------------------------
+    def add(self, block: Block, *, period: float | None = None) -> Block:
+        """Add a block (optionally overriding its period [s]); returns it."""
+        self._check_mutable()
+        if not isinstance(getattr(block, "name", None), str) or not block.name:
+            raise TypeError(f"{block!r} has no name")
+        if "." in block.name:
+            raise ValueError(f"block name {block.name!r} must not contain '.'")
+        if block.name in self.blocks:
+            raise ValueError(f"a block named {block.name!r} is already in the system")
+        if not callable(getattr(block, "step", None)):
+            raise TypeError(f"{block!r} has no step(t, dt, u) method")
+        if period is not None:
+            block.period = period
+        self.blocks[block.name] = block
+        return block
+
+    def __getitem__(self, name: str) -> Block:
+        return self.blocks[name]
+
+    def connect(self, src: str, dst: str, mapping: PortMap | None = None, *,
+                gain: float | None = None, offset: float | None = None,
+                convert_units: bool = False) -> None:
+        """Connect output ``src`` ("block.port") to input ``dst`` with an optional
+        :class:`~cosim.ports.PortMap` (``dst = gain*src + offset``; ``gain``/``offset``
+        build a raw one). Differing declared units without a mapping are an error,
+        unless ``convert_units`` derives the conversion."""
+        self._check_mutable()
+        if gain is not None or offset is not None:
+            if mapping is not None:
+                raise ValueError("give either mapping or gain/offset, not both")
+            mapping = PortMap(1.0 if gain is None else float(gain), 0.0 if offset is None else float(offset))
+        if mapping is not None and not isinstance(mapping, PortMap):
+            raise TypeError(f"mapping must be a PortMap, got {mapping!r}")
+        self._conn_specs.append((src, dst, mapping, convert_units))
+
+    def at(self, time: float, target: str, value: Any) -> Event:
+        """Schedule: at ``time`` [s] set ``target`` ("block.var") to ``value``."""
+        ev = Event(float(time), target, value)
+        self._check_event(ev)
+        if self._started:
+            kev = int(round((ev.time - self.t0) / self.h))
+            k_now = self._k - (1 if self._pending_b else 0)
+            if kev < k_now:
+                raise ValueError(f"event at t = {ev.time} s ({target}) is in the past (the "
+                                 f"system is at t = {self.t0 + k_now * self.h} s)")
+            self._events_sorted = sorted(self._events_sorted[self._ev_pos:] + [ev],
+                                         key=lambda e: e.time)
+            self._ev_pos = 0
+        self._events.append(ev)
+        return ev
+
+    def add_event(self, event) -> Event:
+        """Add an :class:`Event` or a ``(time, target, value)`` tuple."""
+        if isinstance(event, Event):
+            return self.at(event.time, event.target, event.value)
+        t, target, value = event
+        return self.at(t, target, value)
+
+    def set(self, target: str, value: Any) -> Event:
+        """Set ``target`` before the start (an event at the start time)."""
+        if self._started:
+            raise RuntimeError("System.set is for initial values; use at(t, ...) during a run")
+        return self.at(self.t0, target, value)
+
+    def stop_when(self, signal, op: str | None = None, value: float | None = None, *,
+                  name: str | None = None) -> StopCondition:
+        """Add a stop condition for all runs: ``("plant.SOC", ">=", 0.98)`` or a callable."""
+        if callable(signal) and op is None:
+            sc = StopCondition(func=signal, name=name)
+        else:
+            sc = StopCondition(signal, op, None if value is None else float(value), name=name)
+        self._stops.append(sc)
+        return sc
+
+    def record(self, signals: Iterable[str] | None = None, every: int = 1,
+               interval: float | None = None) -> Recorder:
+        """Choose the recorded signals (None: all) and the decimation (``every`` ticks or
+        ``interval`` seconds)."""
+        if self._started:
+            raise RuntimeError("choose the recorded signals before the first run")
+        self.recorder = Recorder(signals, every, interval)
+        return self.recorder
+
+    def observe(self, observer: Observer) -> Observer:
+        """Attach an observer (``step(t, signals)`` every ``observer.every`` ticks)."""
+        if int(getattr(observer, "every", 1)) < 1:
+            raise ValueError("observer.every must be >= 1")
+        self.observers.append(observer)
+        if self._started:
+            observer.start(list(self.signal_names[: self._n_main]), self.t0 + self._k * self.h)
+        return observer
+
+    def _check_mutable(self):
+        if self._built:
+            raise RuntimeError("the system is built (it has run); blocks and connections are fixed")
+
+    # ---- build ---------------------------------------------------------------------------------
+    def _build(self):
+        if not self.blocks:
+            raise ValueError("the system has no blocks")
+        h = self.h
+        bl = [_B(i, b) for i, b in enumerate(self.blocks.values())]
+        self._bl = bl
+        byname = {b.name: b for b in bl}
+        for b in bl:
+            if len(set(b.inputs)) != len(b.inputs) or len(set(b.outputs)) != len(b.outputs):
+                raise ValueError(f"block {b.name!r}: duplicate port names")
+            both = set(b.inputs) & set(b.outputs)
+            if both:
+                raise ValueError(f"block {b.name!r}: {sorted(both)} are both inputs and outputs")
+            per = b.block.period
+            if per is None:
+                b.p = 1
+            else:
+                r = float(per) / h
+                if not (r >= 1 - 1e-9) or abs(r - round(r)) > 1e-9 * max(1.0, r):
+                    raise ValueError(f"block {b.name!r}: period {per} s is not a positive integer "
+                                     f"multiple of the base step {h} s")
+                b.p = int(round(r))
+            b.dt = b.p * h
+
+        # slots: 0 = time; per block outputs then inputs; pending slots at the end
+        names = ["time"]
+        for b in bl:
+            b.out0 = len(names)
+            names += [f"{b.name}.{p}" for p in b.outputs]
+            b.in0 = len(names)
+            names += [f"{b.name}.{p}" for p in b.inputs]
+        self._n_main = len(names)
+        n = self._n_main
+        for b in bl:
+            if not b.is_ft and b.p > 1 and b.outputs:
+                b.pend0 = n
+                n += len(b.outputs)
+        self._n_slots = n
+        self.signal_names = names
+        self._index = {nm: i for i, nm in enumerate(names)}
+
+        # connections
+        conns: list[_Conn] = []
+        driven: dict[tuple[int, str], _Conn] = {}
+        for src, dst, mapping, conv in self._conn_specs:
+            sb, sp = self._split(src, byname)
+            db, dp = self._split(dst, byname)
+            if sp not in sb.outputs:
+                raise ValueError(f"connection {src} -> {dst}: {sb.name!r} has no output {sp!r} "
+                                 f"(outputs: {', '.join(sb.outputs) or 'none'})")
+            if dp not in db.inputs:
+                raise ValueError(f"connection {src} -> {dst}: {db.name!r} has no input {dp!r} "
+                                 f"(inputs: {', '.join(db.inputs) or 'none'})")
+            if (db.idx, dp) in driven:
+                raise ValueError(f"input {dst} is connected twice (from {driven[(db.idx, dp)].src} "
+                                 f"and {src})")
+            su = (getattr(sb.block, "units", None) or {}).get(sp)
+            du = (getattr(db.block, "units", None) or {}).get(dp)
+            m = check_connection(src, su, dst, du, mapping, conv)
+            c = _Conn(sb.idx, sp, sb.out0 + sb.outputs.index(sp), db.idx, dp,
+                      db.in0 + db.inputs.index(dp), m, src, dst)
+            conns.append(c)
+            driven[(db.idx, dp)] = c
+        self._conns = conns
+        self._driven = driven
+        for ev in self._events:
+            self._check_event(ev)
+        for sc in self._stops:
+            self._check_stop(sc)
+
+        # order of feedthrough blocks (phase A) and loop detection
+        ft = [b for b in bl if b.is_ft]
+        hard: dict[int, list[_Conn]] = {b.idx: [] for b in ft}
+        soft: dict[int, list[_Conn]] = {b.idx: [] for b in ft}
+        for c in conns:
+            sb, db = bl[c.src_b], bl[c.dst_b]
+            if sb.is_ft and db.is_ft:
+                (hard if c.dst_port in db.direct else soft)[c.src_b].append(c)
+        self._check_loops(ft, hard)
+        self._order_a, self._cut = self._toposort(ft, hard, soft)
+        self._order_b = [b for b in bl if not b.is_ft or b.is_fmu]
+        # GS look-ahead: state source earlier in phase B with the same period
+        self._lookahead = set()
+        if self.method == "gauss-seidel":
+            pos = {b.idx: i for i, b in enumerate(self._order_b) if not b.is_ft}
+            for ci, c in enumerate(conns):
+                sb, db = bl[c.src_b], bl[c.dst_b]
+                if (not sb.is_ft and not db.is_ft and sb.idx in pos and db.idx in pos
+                        and pos[sb.idx] < pos[db.idx] and sb.p == db.p):
+                    self._lookahead.add(ci)
+        self._built = True
+
+    @staticmethod
+    def _split(ref: str, byname):
+        if not isinstance(ref, str) or "." not in ref:
+            raise ValueError(f"{ref!r} is not of the form 'block.port'")
+        bn, port = ref.split(".", 1)
+        if bn not in byname:
+            raise ValueError(f"{ref!r}: no block named {bn!r} (blocks: {', '.join(byname)})")
+        return byname[bn], port
+
+    def _check_loops(self, ft, hard):
+        """Tarjan SCC on the direct edges; raise AlgebraicLoopError for a cycle."""
+        idx_of, low, on, stack, counter = {}, {}, set(), [], [0]
+        sccs = []
+        adj = {i: [c.dst_b for c in cs] for i, cs in hard.items()}
+        sys.setrecursionlimit(max(sys.getrecursionlimit(), 10 * len(ft) + 100))
+
+        def strong(v):
+            idx_of[v] = low[v] = counter[0]
+            counter[0] += 1
+            stack.append(v)
+            on.add(v)
+            for w in adj[v]:
+                if w not in idx_of:
+                    strong(w)
+                    low[v] = min(low[v], low[w])
+                elif w in on:
+                    low[v] = min(low[v], idx_of[w])
+            if low[v] == idx_of[v]:
+                comp = []
+                while True:
+                    w = stack.pop()
+                    on.discard(w)
+                    comp.append(w)
+                    if w == v:
+                        break
+                sccs.append(comp)
+
+        for b in ft:
+            if b.idx not in idx_of:
+                strong(b.idx)
+        for comp in sccs:
+            cs = set(comp)
+            if len(comp) == 1 and comp[0] not in adj[comp[0]]:
+                continue
+            # an explicit cycle inside the component
+            start = min(comp)
+            path, conn_path, seen = [start], [], {start}
+
+            def dfs(v):
+                for c in hard[v]:
+                    w = c.dst_b
+                    if w not in cs:
+                        continue
+                    if w == start:
+                        conn_path.append(c)
+                        return True
+                    if w not in seen:
+                        seen.add(w)
+                        path.append(w)
+                        conn_path.append(c)
+                        if dfs(w):
+                            return True
+                        path.pop()
+                        conn_path.pop()
+                return False
+
+            dfs(start)
+            names = [self._bl[i].name for i in path]
+            text = ", ".join(f"{c.src} -> {c.dst}" for c in conn_path)
+            raise AlgebraicLoopError(
+                f"algebraic loop through blocks {', '.join(names)}: {text} (each of these inputs "
+                f"acts directly on its block's outputs at the same tick; break the loop with a "
+                f"block without feedthrough, e.g. a unit delay, or declare fewer direct inputs)",
+                names, [(c.src, c.dst) for c in conn_path])
+
+    def _toposort(self, ft, hard, soft):
+        """Topological order of phase A; soft edges that would close a cycle are cut."""
+        ids = [b.idx for b in ft]
+        edges = {i: set() for i in ids}
+        for i in ids:
+            for c in hard[i]:
+                edges[i].add(c.dst_b)
+        cut = []
+        # add soft edges one by one if they keep the graph acyclic
+        for i in ids:
+            for c in soft[i]:
+                if c.dst_b == i or self._reaches(edges, c.dst_b, i):
+                    cut.append(c)
+                else:
+                    edges[i].add(c.dst_b)
+        indeg = {i: 0 for i in ids}
+        for i in ids:
+            for j in edges[i]:
+                indeg[j] += 1
+        ready = [i for i in ids if indeg[i] == 0]
+        order = []
+        while ready:
+            ready.sort()
+            i = ready.pop(0)
+            order.append(self._bl[i])
+            for j in edges[i]:
+                indeg[j] -= 1
+                if indeg[j] == 0:
+                    ready.append(j)
+        assert len(order) == len(ids), "internal: cycle left after loop check"
+        return order, cut
+
+    @staticmethod
+    def _reaches(edges, a, b):
+        seen, todo = set(), [a]
+        while todo:
+            v = todo.pop()
+            if v == b:
+                return True
+            if v in seen:
+                continue
+            seen.add(v)
+            todo.extend(edges[v])
+        return False
+
+    def _check_event(self, ev: Event):
+        r = (ev.time - self.t0) / self.h
+        if r < -1e-9 or abs(r - round(r)) > 1e-9 * max(1.0, abs(r)):
+            raise ValueError(f"event at t = {ev.time} s ({ev.target}): not on the time grid "
+                             f"t0 + k*{self.h} s with k >= 0")
+        if not isinstance(ev.target, str) or "." not in ev.target:
+            raise ValueError(f"event target {ev.target!r} is not of the form 'block.var'")
+        bn, var = ev.target.split(".", 1)
+        blk = self.blocks.get(bn)
+        if blk is None:
+            raise ValueError(f"event target {ev.target!r}: no block named {bn!r}")
+        if getattr(self, "_driven", None) is None:  # checked again when the system is built
+            return
+        b = next(x for x in self._bl if x.name == bn)
+        params = getattr(blk, "parameters", None)
+        if not b.is_fmu and params is not None and var in params and var not in b.inputs:
+            return  # a declared parameter (e.g. the value of a Constant)
+        if var in b.outputs:
+            raise ValueError(f"event target {ev.target!r} is an output; set an input or parameter")
+        if var in b.inputs:
+            if (b.idx, var) in self._driven:
+                raise ValueError(f"event target {ev.target!r} is connected (from "
+                                 f"{self._driven[(b.idx, var)].src}); the connection would overwrite it")
+            return
+        if b.is_fmu:
+            if var not in blk.variables:
+                raise ValueError(f"event target {ev.target!r}: the FMU has no variable {var!r}")
+            return
+        params = getattr(blk, "parameters", None)
+        if params is not None and var not in params:
+            raise ValueError(f"event target {ev.target!r}: {bn!r} declares parameters "
+                             f"{tuple(params)}, not {var!r}")
+        if not hasattr(blk, var) or callable(getattr(blk, var)):
+            raise ValueError(f"event target {ev.target!r}: block {bn!r} has no attribute {var!r}")
+
+    def _check_stop(self, sc: StopCondition):
+        if sc.func is None and sc.signal not in self._index:
+            raise ValueError(f"stop condition {sc.name!r}: unknown signal {sc.signal!r}; known: "
+                             f"{', '.join(self.signal_names[1:])}")
+
+    def schedule(self) -> str:
+        """Human-readable description of the schedule the master will run."""
+        if not self._built:
+            self._build()
+        lines = [f"base step {self.h} s, method {self.method}"]
+        lines.append("feedthrough blocks (in order): " +
+                     (", ".join(f"{b.name}[p={b.p}]" for b in self._order_a) or "none"))
+        lines.append("state blocks (in order): " +
+                     (", ".join(f"{b.name}[p={b.p}]" for b in self._order_b if not b.is_ft) or "none"))
+        for ci in sorted(self._lookahead):
+            c = self._conns[ci]
+            lines.append(f"Gauss-Seidel look-ahead: {c.src} -> {c.dst}")
+        for c in self._cut:
+            lines.append(f"cut (one-tick delay, not a direct input): {c.src} -> {c.dst}")
+        return "\n".join(lines)
+
+    # ---- runtime ----------------------------------------------------------------------------------
+    def _init(self):
+        """Allocate the signal vector, apply t0 events, start blocks in init order."""
+        bl = self._bl
+        self.V = V = (ctypes.c_double * self._n_slots)()
+        self.Vn = np.ctypeslib.as_array(V)
+        self._tcell = ctypes.c_double.from_buffer(V, 0)
+        V[0] = self.t0
+        self._u = {}
+        for b in bl:
+            blk = b.block
+            if b.is_fmu:
+                for j, x in enumerate(blk.input_start):
+                    V[b.in0 + j] = x
+                for j, o in enumerate(b.outputs):
+                    s = blk.variables[o].start
+                    try:
+                        V[b.out0 + j] = float(s) if s is not None else 0.0
+                    except ValueError:
+                        V[b.out0 + j] = 0.0
+            else:
+                io = getattr(blk, "initial_outputs", None)
+                if io is not None:
+                    if len(io) != len(b.outputs):
+                        raise ValueError(f"block {b.name!r}: initial_outputs has {len(io)} values "
+                                         f"for {len(b.outputs)} outputs")
+                    for j, x in enumerate(io):
+                        V[b.out0 + j] = float(x)
+                self._u[b.idx] = [0.0] * len(b.inputs)
+        # events at t0 before starting
+        self._events_sorted = sorted(self._events, key=lambda e: e.time)
+        self._ev_pos = 0
+        self._apply_events(0)
+
+        # init order: Kahn over all connections, cut cycles (see module docstring)
+        inc: dict[int, list[_Conn]] = {b.idx: [] for b in bl}
+        for c in self._conns:
+            if c.src_b != c.dst_b:
+                inc[c.dst_b].append(c)
+        done: set[int] = set()
+        order = []
+        remaining = [b.idx for b in bl]
+        while remaining:
+            pick = None
+            for i in remaining:
+                if all(c.src_b in done for c in inc[i]):
+                    pick = i
+                    break
+            if pick is None:  # a cycle: prefer a block that does not need the missing inputs
+                for i in remaining:
+                    if all(c.src_b in done or c.dst_port not in bl[i].init_direct for c in inc[i]):
+                        pick = i
+                        break
+            if pick is None:
+                for i in remaining:
+                    if bl[i].is_fmu:
+                        pick = i
+                        break
+            if pick is None:
+                pick = remaining[0]
+            remaining.remove(pick)
+            done.add(pick)
+            order.append(bl[pick])
+        self._init_order = order
+        t0 = self.t0
+        for b in order:
+            u = self._gather_slow(b)
+            blk = b.block
+            self._current = b
+            try:
+                y = blk.start(t0, u)
+            except CosimError:
+                raise
+            except Exception as e:
+                raise CosimError(f"block {b.name!r}: start raised {type(e).__name__}: {e}",
+                                 block=b.name, function="start", time=t0) from e
+            y = tuple(y) if y is not None else ()
+            if len(y) != len(b.outputs):
+                raise CosimError(f"block {b.name!r}: start returned {len(y)} values for "
+                                 f"{len(b.outputs)} outputs {b.outputs}", block=b.name,
+                                 function="start", time=t0)
+            for j, x in enumerate(y):
+                V[b.out0 + j] = x
+        for b in bl:
+            if b.pend0 >= 0:
+                for j in range(len(b.outputs)):
+                    V[b.pend0 + j] = V[b.out0 + j]
+        self._current = None
+
+    def _gather_slow(self, b: _B) -> list[float]:
+        V = self.V
+        for c in self._conns:
+            if c.dst_b == b.idx:
+                V[c.dst_slot] = c.mapping.apply(V[c.src_slot])
+        u = [V[b.in0 + j] for j in range(len(b.inputs))]
+        if b.idx in self._u:
+            self._u[b.idx][:] = u
+            return self._u[b.idx]
+        return u
+
+    def _apply_events(self, k: int) -> None:
+        """Apply all events with tick <= k not applied yet."""
+        evs = self._events_sorted
+        while self._ev_pos < len(evs):
+            ev = evs[self._ev_pos]
+            kev = int(round((ev.time - self.t0) / self.h))
+            if kev > k:
+                break
+            self._ev_pos += 1
+            self._apply_event(ev)
+            self._fired.append(FiredEvent(self.t0 + kev * self.h, ev.target, ev.value))
+
+    def _apply_event(self, ev: Event):
+        bn, var = ev.target.split(".", 1)
+        b = next(x for x in self._bl if x.name == bn)
+        blk = b.block
+        if var in b.inputs:
+            j = b.inputs.index(var)
+            self.V[b.in0 + j] = float(ev.value)
+            if b.idx in self._u:
+                self._u[b.idx][j] = float(ev.value)
+            return
+        if b.is_fmu:
+            blk.set(var, ev.value)
+        else:
+            setattr(blk, var, ev.value)
+
+    def _next_event_tick(self) -> int | None:
+        if self._ev_pos < len(self._events_sorted):
+            return int(round((self._events_sorted[self._ev_pos].time - self.t0) / self.h))
+        return None
+
+    # ---- code generation ------------------------------------------------------------------------------
+    def _codegen(self, stops: list[StopCondition]):
+        bl = self._bl
+        conns = self._conns
+        V = self.V
+        ns: dict[str, Any] = {"V": V, "Vn": self.Vn[: self._n_main], "t0": self.t0, "h": self.h}
+        lines_info: dict[int, tuple[int, str]] = {}  # line -> (block idx, "pre"/"post")
+        rec = self.recorder
+        dec = rec.every
+        by_dst: dict[int, list[tuple[int, _Conn]]] = {b.idx: [] for b in bl}
+        for ci, c in enumerate(conns):
+            by_dst[c.dst_b].append((ci, c))
+
+        def src_expr(ci, c, lookahead):
+            sb = bl[c.src_b]
+            slot = c.src_slot
+            if lookahead and sb.pend0 >= 0:
+                slot = sb.pend0 + sb.outputs.index(c.src_port)
+            return c.mapping.expr(f"V[{slot}]")
+
+        fmu_ops = {}
+        for b in bl:
+            if b.is_fmu:
+                p = f"f{b.idx}_"
+                target = b.out0 if (b.is_ft or b.pend0 < 0) else b.pend0
+                fns, set_l, adv_l, get_l = b.block._fast_ops(V, b.in0, target, self._tcell, p)
+                b.block.set_period(b.dt)
+                ns.update(fns)
+                fmu_ops[b.idx] = (set_l, adv_l, get_l)
+            else:
+                ns[f"s{b.idx}"] = b.block.step
+                ns[f"u{b.idx}"] = self._u[b.idx] if b.inputs else ()
+                ns[f"d{b.idx}"] = b.dt
+
+        def gather(b, ind, only=None, lookahead=False):
+            out = []
+            has_u = not b.is_fmu and b.inputs
+            for ci, c in by_dst[b.idx]:
+                if only is not None and ci not in only:
+                    continue
+                j = b.inputs.index(c.dst_port)
+                e = src_expr(ci, c, lookahead)
+                if has_u:
+                    out.append(f"{ind}u{b.idx}[{j}] = V[{c.dst_slot}] = {e}")
+                else:
+                    out.append(f"{ind}V[{c.dst_slot}] = {e}")
+            return out
+
+        def py_step(b, ind, target):
+            outs = ", ".join(f"V[{target + j}]" for j in range(len(b.outputs)))
+            call = f"s{b.idx}(t, d{b.idx}, u{b.idx})"
+            if not b.outputs:
+                return [f"{ind}{call}"]
+            return [f"{ind}{outs}, = {call}" if len(b.outputs) == 1 else f"{ind}{outs} = {call}"]
+
+        body: list[tuple[str, int, str]] = []  # (code, block idx or -1, phase)
+
+        def emit(code_lines, bidx, phase):
+            for ln in code_lines:
+                body.append((ln, bidx, phase))
+
+        def guard(b, ind):
+            if b.p == 1:
+                return ind, []
+            return ind + "    ", [f"{ind}if k % {b.p} == 0:"]
+
+        I0 = "        "
+        # 2. publish slow state blocks
+        for b in self._order_b:
+            if b.pend0 >= 0:
+                ind, g = guard(b, I0)
+                emit(g, b.idx, "pre")
+                emit([f"{ind}V[{b.out0 + j}] = V[{b.pend0 + j}]" for j in range(len(b.outputs))],
+                     b.idx, "pre")
+        # 3. feedthrough blocks
+        for b in self._order_a:
+            ind, g = guard(b, I0)
+            emit(g, b.idx, "pre")
+            emit(gather(b, ind), b.idx, "pre")
+            if b.is_fmu:
+                set_l, adv_l, get_l = fmu_ops[b.idx]
+                emit([ind + x for x in set_l + get_l] or [ind + "pass"], b.idx, "pre")
+            else:
+                emit(py_step(b, ind, b.out0), b.idx, "pre")
+        # 4. inputs of state blocks
+        for b in self._order_b:
+            if b.is_ft:
+                continue
+            g_lines = gather(b, "")
+            if g_lines:
+                ind, g = guard(b, I0)
+                emit(g, b.idx, "pre")
+                emit([ind + x for x in g_lines], b.idx, "pre")
+        pre = list(body)
+        body.clear()
+        # 6. state blocks advance
+        for b in self._order_b:
+            ind, g = guard(b, I0)
+            step_lines = []
+            if not b.is_ft:
+                la = {ci for ci, c in by_dst[b.idx] if ci in self._lookahead}
+                if la:
+                    step_lines += gather(b, "", only=la, lookahead=True)
+            if b.is_fmu:
+                set_l, adv_l, get_l = fmu_ops[b.idx]
+                step_lines += (adv_l if b.is_ft else set_l + adv_l + get_l)
+            else:
+                step_lines += py_step(b, "", b.pend0 if b.pend0 >= 0 else b.out0)
+            if step_lines:
+                emit(g, b.idx, "post")
+                emit([ind + x for x in step_lines], b.idx, "post")
+        post = list(body)
+
+        # 5. recorder, observers, stops
+        obs_lines = []
+        for j, ob in enumerate(self.observers):
+            ns[f"o{j}"] = ob.step
+            e = int(getattr(ob, "every", 1))
+            if e == 1:
+                obs_lines.append(f"{I0}o{j}(t, view)")
+            else:
+                obs_lines += [f"{I0}if k % {e} == 0:", f"{I0}    o{j}(t, view)"]
+        ns["view"] = self._view
+        stop_lines = []
+        for j, sc in enumerate(stops):
+            if sc.func is None:
+                stop_lines += [f"{I0}if V[{self._index[sc.signal]}] {sc.op} {float(sc.value)!r}:",
+                               f"{I0}    return k, {j}, r"]
+            else:
+                ns[f"c{j}"] = sc.func
+                stop_lines += [f"{I0}if c{j}(t, view):", f"{I0}    return k, {j}, r"]
+        ns["R"] = rec.raw
+
+        def make(kind):
+            """kind: 'loop' (full ticks ka..kb-1), 'final' (steps 1-5 of tick k), 'b' (step 6)."""
+            src = []
+            info = {}
+
+            def add(code, bidx=-1, phase=""):
+                src.append(code)
+                info[len(src)] = (bidx, phase)
+
+            defaults = ", ".join(f"{k}={k}" for k in ns)
+            if kind == "loop":
+                add(f"def _loop(ka, kb, r, {defaults}):")
+                add("    for k in range(ka, kb):")
+            elif kind == "final":
+                add(f"def _final(k, r, {defaults}):")
+                add("    if True:")
+            else:
+                add(f"def _stepb(k, {defaults}):")
+                add("    if True:")
+            add(f"{I0}t = t0 + k * h")
+            add(f"{I0}V[0] = t")
+            if kind != "b":
+                for code, bidx, ph in pre:
+                    add(code, bidx, "pre")
+                if kind == "loop":
+                    if dec == 1:
+                        add(f"{I0}R[r] = Vn", -1, "rec")
+                        add(f"{I0}r += 1", -1, "rec")
+                    else:
+                        add(f"{I0}if k % {dec} == 0:", -1, "rec")
+                        add(f"{I0}    R[r] = Vn", -1, "rec")
+                        add(f"{I0}    r += 1", -1, "rec")
+                else:
+                    add(f"{I0}R[r] = Vn", -1, "rec")
+                    add(f"{I0}r += 1", -1, "rec")
+                for code in obs_lines:
+                    add(code, -2, "obs")
+                for code in stop_lines:
+                    add(code, -3, "stop")
+            if kind != "final":
+                for code, bidx, ph in post:
+                    add(code, bidx, "post")
+            if kind == "loop":
+                add("    return -1, -1, r")
+            elif kind == "final":
+                add("    return -1, -1, r")
+            else:
+                add("    return None")
+            return "\n".join(src) + "\n", info
+
+        self._fns = {}
+        self._line_info = {}
+        for kind in ("loop", "final", "b"):
+            src, info = make(kind)
+            fname = f"<cosim-{kind}>"
+            code = compile(src, fname, "exec")
+            g: dict[str, Any] = {}
+            exec(code, {"__builtins__": __builtins__, **ns}, g)
+            self._fns[kind] = next(v for v in g.values() if callable(v))
+            self._line_info[fname] = info
+            if kind == "loop":
+                self._source = src
+
+    # ---- run -------------------------------------------------------------------------------------------
+    def run(self, t_end: float, *, stop: Sequence | None = None, output=None,
+            progress: bool | None = None, finish: bool = True) -> Result:
+        """Simulate up to ``t_end`` [s] (on the time grid) and return the :class:`Result`.
+
+        ``stop``: extra stop conditions for this run (tuples or callables); ``output``:
+        CSV path written at the end (also on error); ``progress``: None = tqdm bar if
+        stderr is a terminal and the run takes more than ~2 s, True/False to force;
+        ``finish``: finish all blocks at the end (False keeps them for a further run).
+        """
+        if self._closed:
+            raise RuntimeError("the system is finished (closed); build a new System to run again")
+        if not self._built:
+            self._build()
+        stops = list(self._stops) + [StopCondition.make(s) for s in (stop or [])]
+        for sc in stops:
+            self._check_stop(sc)
+        r = (float(t_end) - self.t0) / self.h
+        if abs(r - round(r)) > 1e-9 * max(1.0, abs(r)):
+            raise ValueError(f"t_end = {t_end} s is not on the time grid t0 + k*{self.h} s")
+        K = int(round(r))
+        if K < self._k:
+            raise ValueError(f"t_end = {t_end} s is not after the current time "
+                             f"{self.t0 + (self._k - 1) * self.h} s" if self._started else
+                             f"t_end = {t_end} s is before the start time {self.t0} s")
+        wall0 = _time.perf_counter()
+        rec = self.recorder
+        stop_info = None
+        error = None
+        n_fired0 = len(self._fired)
+        prog = None
+        first = not self._started
+        if first:
+            rec.bind(self.signal_names[: self._n_main], self._n_main, self.h)
+        try:
+            if first:
+                self._started = True
+                self._phase = ("init", 0, 0)
+                self._init()
+                self._view = SignalView(self.V, self._index)
+                for ob in self.observers:
+                    ob.start(list(self.signal_names[: self._n_main]), self.t0)
+            self._codegen(stops)
+            if progress is not False:
+                prog = Progress(self.t0 + self._k * self.h, self.t0 + K * self.h, force=bool(progress))
+            stop_info = self._drive(K, stops, prog)
+        except FmuTerminate as e:
+            self._wrap_exception(e)  # fixes the recorded row count
+            t_tick = self.V[0]
+            stop_info = StopInfo(f"{e.block}.terminateSimulation", t_tick,
+                                 int(round((t_tick - self.t0) / self.h)))
+            finish = True
+        except Exception as e:  # FMU errors, and Python blocks raising in the loop
+            error = self._wrap_exception(e)
+        finally:
+            if prog is not None:
+                prog.close()
+        wall = _time.perf_counter() - wall0
+        t_reached = self.t0 + (self._k - 1) * self.h if self._k > 0 else self.t0
+        if stop_info is not None:
+            t_reached = stop_info.time
+        if error is not None and error.time is not None:
+            t_reached = error.time
+        res = Result(self._take_recorder(), stop_info, self._fired[n_fired0:], t_reached,
+                     self._k, wall, error)
+        if error is not None or finish:
+            self.close()
+        if output is not None:
+            res.to_csv(output)
+        if error is not None:
+            error.result = res
+            raise error
+        return res
+
+    def _take_recorder(self) -> Recorder:
+        """Hand the recorded samples of this run to the result; keep recording afresh."""
+        rec = self.recorder
+        rec.flush()
+        new = Recorder(rec.signals, rec.every, None, rec.chunk_rows)
+        new._names, new._cols, new.raw = rec._names, rec._cols, rec.raw
+        old = Recorder(rec.signals, rec.every, None, rec.chunk_rows)
+        old._names, old._cols, old._blocks = rec._names, rec._cols, rec._blocks
+        self.recorder = new
+        return old
+
+    def _drive(self, K: int, stops, prog) -> StopInfo | None:
+        rec = self.recorder
+        cap = rec.chunk_rows
+        dec = rec.every
+        loop, final, stepb = self._fns["loop"], self._fns["final"], self._fns["b"]
+        Vn = self.Vn[: self._n_main]
+        if self._pending_b:  # continue a previous run: step 6 of the last tick
+            k = self._k - 1
+            self._apply_events(k)
+            self._phase = ("b", k, rec.rows)
+            stepb(k)
+            self._pending_b = False
+        k = self._k
+        while k < K:
+            # a chunk of full ticks: up to the next event, bounded so that the recorder's
+            # row buffer cannot overflow inside it ([k, k + free*dec) holds `free` rows)
+            self._apply_events(k)
+            kb = K
+            ne = self._next_event_tick()
+            if ne is not None and ne < kb:
+                kb = ne
+            free = cap - rec.rows
+            if free <= 0:
+                rec.flush()
+                free = cap
+            kb = min(kb, k + min(free * dec, 65536))
+            self._phase = ("loop", k, rec.rows)
+            ks, j, r = loop(k, kb, rec.rows)
+            rec.rows = r
+            if ks >= 0:
+                if ks % dec != 0:
+                    rec.append_row(Vn)
+                self._k = ks + 1
+                self._pending_b = True
+                sc = stops[j]
+                return StopInfo(sc.name, self.t0 + ks * self.h, ks, sc)
+            k = kb
+            self._k = k
+            if prog is not None:
+                prog.update(self.t0 + k * self.h)
+        # final tick K: steps 1-5 only
+        if k == K:
+            self._apply_events(K)
+            if rec.rows >= cap:
+                rec.flush()
+            self._phase = ("final", K, rec.rows)
+            ks, j, r = final(K, rec.rows)
+            rec.rows = r
+            self._k = K + 1
+            self._pending_b = True
+            if ks >= 0:
+                sc = stops[j]
+                return StopInfo(sc.name, self.t0 + ks * self.h, ks, sc)
+        return None
+
+    def _wrap_exception(self, e: BaseException) -> CosimError:
+        """Turn an exception from the generated loop into a CosimError naming the block,
+        and fix the recorder's row count to the rows completed before it."""
+        tb = e.__traceback__
+        where = None
+        while tb is not None:
+            fname = tb.tb_frame.f_code.co_filename
+            if fname in self._line_info:
+                where = (fname, tb.tb_lineno)
+            tb = tb.tb_next
+        kind, k0, r0 = getattr(self, "_phase", ("?", self._k, self.recorder.rows))
+        t = self.V[0] if hasattr(self, "V") else self.t0
+        k_err = int(round((t - self.t0) / self.h))
+        bname, phase = None, "pre"
+        if where is not None:
+            bidx, phase = self._line_info[where[0]].get(where[1], (-1, "pre"))
+            if bidx >= 0:
+                bname = self._bl[bidx].name
+            elif bidx == -2:
+                bname, phase = "observer", "obs"
+            elif bidx == -3:
+                bname, phase = "stop condition", "stop"
+        rec = self.recorder
+        dec = rec.every
+        if kind == "loop":
+            n = ((k_err - 1) // dec) - ((k0 - 1) // dec)  # rows at ticks in [k0, k_err)
+            if phase in ("post", "obs", "stop") and k_err % dec == 0:
+                n += 1
+            rec.rows = r0 + n
+        elif kind == "final":
+            rec.rows = r0 + (1 if phase in ("post", "obs", "stop") else 0)
+        else:
+            rec.rows = r0
+        if isinstance(e, CosimError):
+            return e
+        what = "step" if bname not in ("observer", "stop condition") else "call"
+        err = CosimError(f"block {bname!r}: {what} raised {type(e).__name__}: {e} at t = {t:.9g} s"
+                         if bname else f"{type(e).__name__}: {e} at t = {t:.9g} s",
+                         block=bname, function=what, time=t)
+        err.__cause__ = e
+        return err
+
+    def close(self) -> None:
+        """Finish all blocks (terminate/free FMUs). Idempotent."""
+        if self._closed:
+            return
+        self._closed = True
+        errors = []
+        for b in self.blocks.values():
+            try:
+                b.finish()
+            except Exception as e:  # noqa: BLE001 - finish every block
+                errors.append(f"{b.name}: {e}")
+        for ob in self.observers:
+            try:
+                ob.finish()
+            except Exception as e:  # noqa: BLE001
+                errors.append(f"observer {ob!r}: {e}")
+        if errors:
+            import logging
+            logging.getLogger("cosim.master").warning("finish failed: %s", "; ".join(errors))
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
