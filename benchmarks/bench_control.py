@@ -1,0 +1,198 @@
+"""Benchmark of the control and estimation blocks (issue 4).
+
+``run(print_fn=print) -> dict`` prints ``name: value unit`` lines and returns the values.
+Per-step costs are the best of several repetitions (wall-clock on this machine):
+
+* each block's ``step`` alone, on recorded inputs of a closed-loop LQ charge;
+* the whole closed loop through the master: plant FMU + estimator + observer + decision
+  maker + LQ + recorder, (a) as the one-block :class:`~cosim.control.ChargeController`
+  stack (``closed_loop_us_per_step``) and (b) as five separate blocks wired by the
+  master (``closed_loop_blocks_us_per_step``), over the charging window 0.6 -> ~0.95;
+* the discrete sliding-mode chatter (T_hat ripple, f_hat ripple) of the naive 1 Hz sign
+  law, the sign law with 20 internal substeps and the boundary layer;
+* the LQ / CCCV charge times 0.65 -> 0.9 on the plant FMU.
+"""
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+import numpy as np
+
+from cosim.control import (DEFAULT_MODEL, CCCVCharger, ChargeController, DecisionMaker,
+                           FaultTolerantController, GainTable, LQCharger, LQDesign)
+from cosim.estimation import SlidingModeFaultObserver, StateEstimator
+
+M = DEFAULT_MODEL
+REPEAT = 5
+
+
+def _fmu_path() -> str:
+    p = Path(__file__).resolve().parents[1] / "fmus" / "Battery.fmu"
+    if not p.exists():
+        from cosim import build
+        return str(build.ensure_fmus()["2.0"])
+    return str(p)
+
+
+def _best_us(fn, n, repeat=REPEAT):
+    best = np.inf
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        fn()
+        best = min(best, time.perf_counter() - t0)
+    return best / n * 1e6
+
+
+def _record_inputs(table, n=900):
+    """(I, V_t, T) of a closed-loop LQ charge on a simple exact-discretisation plant."""
+    soc, v_c, T = 0.6, 0.0, M.T_ambient
+    a, b = M.rc_factors(1.0)
+    ctrl = ChargeController(table=table)
+    I = 0.0
+    rng = np.random.default_rng(0)
+    ctrl.start(0.0, (0.0, M.ocv(soc), T))
+    us = []
+    for k in range(n):
+        V = M.ocv(soc) - v_c - I * M.R0 + 1e-3 * rng.standard_normal()
+        u = (I, V, T + 0.1 * rng.standard_normal())
+        us.append(u)
+        I_cmd = ctrl.step(float(k), 1.0, u)[0]
+        q = I_cmd * (v_c + I_cmd * M.R0) - I_cmd * T * M.mu(soc)
+        T += (-M.hA * (T - M.T_ambient) + q) / M.mCp
+        soc -= M.theta0 * I_cmd
+        v_c = a * v_c + b * I_cmd
+        I = I_cmd
+    return us
+
+
+def _system(path, table, separate: bool):
+    from cosim.fmu import FmuBlock
+    from cosim.master import System
+
+    s = System(1.0)
+    s.add(FmuBlock("plant", path, inputs=["I", "T_inf", "f", "DOD"], outputs=["V_t", "T", "SOC"],
+                   start={"SOC": 0.6}))
+    if not separate:
+        s.add(ChargeController("charger", table=table))
+        for a, b in [("plant.V_t", "charger.V_t"), ("plant.T", "charger.T"),
+                     ("charger.I_cmd", "charger.I"), ("charger.I_cmd", "plant.I"),
+                     ("charger.T_inf_cmd", "plant.T_inf")]:
+            s.connect(a, b)
+        return s
+    s.add(StateEstimator("est"))
+    s.add(SlidingModeFaultObserver("obs"))
+    s.add(DecisionMaker("dec"))
+    s.add(LQCharger("lq", table=table))
+    for a, b in [("plant.V_t", "est.V_t"), ("lq.I_cmd", "est.I"),
+                 ("plant.V_t", "lq.V_t"), ("plant.T", "lq.T"), ("lq.I_cmd", "lq.I"),
+                 ("est.SOC_hat", "lq.SOC_hat"), ("est.V_c_hat", "lq.V_c_hat"),
+                 ("est.theta_hat", "lq.theta_hat"), ("est.R_hat", "lq.R_hat"),
+                 ("lq.I_cmd", "obs.I"), ("plant.V_t", "obs.V_t"), ("plant.T", "obs.T"),
+                 ("lq.T_inf_cmd", "obs.T_inf"), ("est.SOC_hat", "obs.SOC_hat"),
+                 ("obs.f_hat", "dec.f_hat"), ("lq.I_cmd", "plant.I"),
+                 ("lq.T_inf_cmd", "plant.T_inf")]:
+        s.connect(a, b)
+    return s
+
+
+def _closed_loop_us(path, table, separate, t_end=800.0):
+    """Per-tick cost of the tick loop (FMU loading and the first tick excluded)."""
+    best = np.inf
+    for _ in range(REPEAT):
+        s = _system(path, table, separate)
+        s.run(1.0, progress=False, finish=False)  # load, instantiate, initialise, tick 0
+        t0 = time.perf_counter()
+        r = s.run(t_end, progress=False)
+        best = min(best, (time.perf_counter() - t0) / (t_end - 1.0))
+        assert r.final("plant.SOC") > 0.9  # the loop really charged
+    return best * 1e6
+
+
+def _chatter():
+    """Open-loop observer under a 1.5 A charge with a 3 W fault (no noise)."""
+    out = {}
+    for name, kw in (("sign_1hz", dict(method="sign", n_sub=1)),
+                     ("sign_20sub", dict(method="sign", n_sub=20)),
+                     ("boundary_layer", dict(method="boundary_layer"))):
+        obs = SlidingModeFaultObserver(**kw)
+        soc, v_c, T = 0.6, 0.0, M.T_ambient
+        a, b = M.rc_factors(1.0)
+        obs.start(0.0, (0.0, 0.0, T))
+        eT, fh = [], []
+        I = -1.5
+        for k in range(1500):
+            V = M.ocv(soc) - v_c - I * M.R0
+            obs.step(float(k), 1.0, (I, V, T, M.T_ambient, soc))
+            for _ in range(10):  # plant: Euler substeps of Eq. (7)
+                q = I * (v_c + I * M.R0) - I * T * M.mu(soc) + 3.0
+                T += 0.1 * (-M.hA * (T - M.T_ambient) + q) / M.mCp
+            soc -= M.theta0 * I
+            v_c = a * v_c + b * I
+            if k >= 600:
+                eT.append(obs.T_hat - T)
+                fh.append(obs.f_hat)
+        out[name] = (float(np.ptp(eT)) / 2.0, float(np.ptp(fh)) / 2.0, float(np.mean(fh)))
+    return out
+
+
+def run(print_fn=print) -> dict:
+    res: dict[str, float] = {}
+
+    def emit(name, value, unit):
+        res[name] = float(value)
+        print_fn(f"{name}: {value:.4g} {unit}")
+
+    t0 = time.perf_counter()
+    table = GainTable(LQDesign(M))
+    emit("lq_gain_table_build_s", time.perf_counter() - t0, "s")
+    sl = table.slice(M.theta0, 0.5, 0.98)
+    x = (0.6 - 0.98, 0.0, M.theta0, M.R0)
+    emit("lq_plan_us", _best_us(lambda: [sl.plan(x, 298.15) for _ in range(200)], 200), "us")
+
+    us = _record_inputs(table)
+    n = len(us)
+    soc_seq = [0.6 + 0.0004 * k for k in range(n)]
+
+    def blk(make, args):
+        def go():
+            b = make()
+            b.start(0.0, us[0])
+            for k in range(n):
+                b.step(float(k), 1.0, args(k))
+        return _best_us(go, n)
+
+    emit("estimator_us_per_step", blk(StateEstimator, lambda k: us[k][:2]), "us")
+    emit("observer_boundary_layer_us_per_step",
+         blk(SlidingModeFaultObserver, lambda k: (us[k][0], us[k][1], us[k][2], 298.15, soc_seq[k])),
+         "us")
+    emit("observer_sign_20sub_us_per_step",
+         blk(lambda: SlidingModeFaultObserver(method="sign", n_sub=20),
+             lambda k: (us[k][0], us[k][1], us[k][2], 298.15, soc_seq[k])), "us")
+    emit("decision_us_per_step", blk(DecisionMaker, lambda k: (0.1,)), "us")
+    emit("lq_us_per_step", blk(lambda: LQCharger(table=table),
+                               lambda k: (us[k][0], us[k][1], us[k][2], soc_seq[k], -0.01,
+                                          M.theta0, M.R0)), "us")
+    emit("cccv_us_per_step", blk(CCCVCharger, lambda k: (us[k][0], us[k][1], us[k][2], soc_seq[k])),
+         "us")
+    emit("mode2_us_per_step", blk(FaultTolerantController,
+                                  lambda k: (us[k][0], us[k][1], us[k][2], 0.8, -0.01, M.theta0,
+                                             M.R0, 3.0)), "us")
+    emit("stack_us_per_step", blk(lambda: ChargeController(table=table), lambda k: us[k]), "us")
+
+    try:
+        path = _fmu_path()
+        emit("closed_loop_us_per_step", _closed_loop_us(path, table, separate=False), "us")
+        emit("closed_loop_blocks_us_per_step", _closed_loop_us(path, table, separate=True), "us")
+    except Exception as e:  # noqa: BLE001 - the FMU may be unavailable; say so
+        print_fn(f"closed_loop_us_per_step: unavailable ({type(e).__name__}: {e})")
+
+    for name, (a_T, a_f, mean) in _chatter().items():
+        emit(f"chatter_T_hat_{name}", a_T, "K")
+        emit(f"ripple_f_hat_{name}", a_f, "W")
+        emit(f"mean_f_hat_{name}", mean, "W")
+    return res
+
+
+if __name__ == "__main__":
+    run()
