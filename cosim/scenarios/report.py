@@ -61,7 +61,7 @@ def write_table(path: Path, header: list[str], rows: list[list]) -> Path:
 def markdown_table(header: list[str], rows: list[list]) -> str:
     def fmt(v):
         if isinstance(v, float):
-            return f"{v:.3g}" if abs(v) < 1e4 else f"{v:.0f}"
+            return f"{v:.0f}" if abs(v) >= 100 else f"{v:.3g}"
         return str(v)
 
     lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
