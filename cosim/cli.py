@@ -31,7 +31,7 @@ def _cmd_run(args) -> int:
     summary = STUDIES[args.study](out, quick=args.quick)
     print(f"{args.study}: results in {out}")
     for key, value in (summary or {}).items():
-        if isinstance(value, (int, float, str)):
+        if isinstance(value, (int, float)) or (isinstance(value, str) and len(value) < 80):
             print(f"  {key}: {value}")
     return 0
 

@@ -16,6 +16,7 @@ _MODULES = {
     "charge": "charge",
     "aging-fit": "aging_fit",
     "year": "year",
+    "year-check": "year",
     "uncertainty": "uncertainty",
     "observer": "faults",
     "fault-case-1": "faults",
