@@ -220,15 +220,17 @@ def build_system(*, soc0: float = SOC_0, fault_W: float = 0.0, t_fault_s: float 
                  seed: int = SEED, noise: bool = True, plant_start: dict | None = None,
                  theta: float | None = None, R: float | None = None,
                  soc_stop: float | None = SOC_STOP, signals: Sequence[str] | None = SIGNALS,
-                 **charger_kw) -> System:
+                 fmu: Path | str | None = None, **charger_kw) -> System:
     """Plant FMU -> sensor noise -> :class:`StudyCharger` -> plant, with a fault step.
 
     ``charger_kw`` go to :class:`StudyCharger` (``policy``, ``betas``, ``f_th``,
     ``estimator``, ``observer``, ``soc_r``, ...); ``plant_start`` are extra start values
-    of the plant FMU (e.g. ``{"h": ...}``); ``theta``/``R`` the plant's true values.
+    of the plant FMU (e.g. ``{"h": ...}``); ``theta``/``R`` the plant's true values;
+    ``fmu`` the plant FMU file (default the project's FMI 2.0 build).
     """
     system = System(1.0)
-    system.add(plant_block(soc0, theta=theta, R=R, extra_start=plant_start))
+    system.add(plant_block(soc0, theta=theta, R=R, extra_start=plant_start,
+                           fmu=None if fmu is None else Path(fmu)))
     system.add(SensorNoise("sensor", SIGMA_V_V if noise else 0.0, SIGMA_T_K if noise else 0.0,
                            seed=seed))
     charger_kw.setdefault("table", gain_table())
@@ -445,7 +447,7 @@ def run_observer(out: Path, quick: bool = False) -> dict:
             ("T_hat_rms_error_after_settle_K", "rms(T_hat - T) after that [K]", 3),
             ("f_hat_settle_no_fault_s", "f_hat within 0.25 W of 0 (pre-fault) from [s]", 0),
             ("f_hat_max_no_fault_after_60s_W", "max f_hat without fault, t > 60 s [W]", 3),
-            ("soc_hat_settle_s", "|SOC_hat - SOC| < 0.02 from [s]", 0),
+            ("soc_hat_settle_s", "abs(SOC_hat - SOC) < 0.02 from [s]", 0),
             ("soc_hat_error_end", "SOC_hat - SOC at the end", 4),
             ("theta_hat_rel_error_end", "theta_hat/theta - 1 at the end", 4),
             ("R_hat_rel_error_end", "R_hat/R - 1 at the end", 4),
@@ -611,7 +613,7 @@ def run_fault_case_2(out: Path, quick: bool = False) -> dict:
            for k in ("ftc", "ftc_paper_betas")}
     summary = {
         "fault_W": F_CASE_2_W, "t_fault_s": T_FAULT_S, "f_th_W": F_TH_W, "f_lim_W": F_LIM_W,
-        "betas": list(DEFAULT_BETAS), "paper_betas": list(PAPER_BETAS),
+        "betas": list(DEFAULT_BETAS),
         "soc_low": soc_low, "soc_low_paper": PAPER["fault-case-2"]["SOC_low"], "I_L_A": I_L,
         "detect_delay_s": m["ftc"]["detect_delay_s"],
         "T_max_ftc_K": m["ftc"]["T_max_K"],
@@ -621,6 +623,7 @@ def run_fault_case_2(out: Path, quick: bool = False) -> dict:
         "soc_at_detection": m["ftc"]["soc_at_detection"],
         **chk["ftc"],
         "paper_betas": {"betas": list(PAPER_BETAS), **chk["ftc_paper_betas"],
+                        "detect_delay_s": m["ftc_paper_betas"]["detect_delay_s"],
                         "soc_end": m["ftc_paper_betas"]["soc_end"]},
         "runs": m,
     }
@@ -682,23 +685,33 @@ def _entropy_measures(runs: dict[str, Result]) -> dict:
     for p, r in runs.items():
         t_det = detection_time(r)
         after = r.time >= t_det
+        T = r["plant.T"]
+        span = float(r.time[-1] - t_det)
+        q_rev = _integral(r, "plant.Q_reversible", t_det)
+        q_irr = _integral(r, "plant.Q_irreversible", t_det)
         res[p] = {
-            "T_max_K": float(r["plant.T"].max()),
+            "T_max_K": float(T.max()),
+            "t_T_max_s": float(r.time[int(T.argmax())]),
             "T_end_K": r.final("plant.T"),
-            "T_mean_after_detection_K": float(r["plant.T"][after].mean()),
+            "T_mean_after_detection_K": float(T[after].mean()),
             "soc_at_detection": _at(r, "plant.SOC", t_det),
             "soc_end": r.final("plant.SOC"),
             "detect_delay_s": t_det - T_FAULT_S,
-            "Q_reversible_after_detection_J": _integral(r, "plant.Q_reversible", t_det),
-            "Q_irreversible_after_detection_J": _integral(r, "plant.Q_irreversible", t_det),
-            "Q_cooling_after_detection_J": _integral(r, "plant.Q_cooling", t_det),
+            "Q_reversible_after_detection_J": q_rev,
+            "Q_irreversible_after_detection_J": q_irr,
+            "P_reversible_mean_after_detection_W": q_rev / span if span > 0 else math.nan,
+            "P_irreversible_mean_after_detection_W": q_irr / span if span > 0 else math.nan,
         }
     return res
 
 
 def run_entropy(out: Path, quick: bool = False) -> dict:
     """Fig. 11: after detecting a 3 W fault, (i) keep the charging current, (ii) zero
-    current, (iii) discharge at I_L; coolant control on in all three."""
+    current, (iii) discharge at I_L; coolant control on in all three.
+
+    Variants: the default weights (the main result, ``T_max_K``) and the paper's, each
+    with the fault detected at SOC ~0.86 (mu > 0) and - not in quick mode - at SOC ~0.46
+    (start at SOC 0.2, mu < 0)."""
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     t_end = 1200.0 if quick else ENTROPY_T_END_S
@@ -706,25 +719,34 @@ def run_entropy(out: Path, quick: bool = False) -> dict:
     variants = {"default": (SOC_0, DEFAULT_BETAS), "paper_betas": (SOC_0, PAPER_BETAS)}
     if not quick:
         variants["low_soc"] = (ENTROPY_SOC0_LOW, DEFAULT_BETAS)
+        variants["low_soc_paper_betas"] = (ENTROPY_SOC0_LOW, PAPER_BETAS)
     runs = {v: _entropy_set(out, soc0, betas, t_end, SEED, v) for v, (soc0, betas) in variants.items()}
     meas = {v: _entropy_measures(rs) for v, rs in runs.items()}
-    # robustness of the ordering over sensor-noise seeds (default variant)
+    # robustness of the orderings over sensor-noise seeds (default variant)
     seeds = [SEED + k for k in range(1, 2 if quick else 6)]
-    orderings = [_ordering({p: m["T_max_K"] for p, m in _entropy_measures(
-        _entropy_set(None, SOC_0, DEFAULT_BETAS, t_end, s, None)).items()}) for s in seeds]
+    other = [_entropy_measures(_entropy_set(None, SOC_0, DEFAULT_BETAS, t_end, s, None)) for s in seeds]
     d = meas["default"]
+
+    def key(v, k):
+        return {p: meas[v][p][k] for p in POLICIES}
+
     summary = {
         "fault_W": F_CASE_2_W, "t_fault_s": T_FAULT_S, "soc0": SOC_0, "t_end_s": t_end,
         "soc_low": soc_low, "betas": list(DEFAULT_BETAS),
-        "T_max_K": {p: d[p]["T_max_K"] for p in POLICIES},
-        "ordering_T_max": _ordering({p: d[p]["T_max_K"] for p in POLICIES}),
-        "T_mean_after_detection_K": {p: d[p]["T_mean_after_detection_K"] for p in POLICIES},
-        "ordering_T_mean": _ordering({p: d[p]["T_mean_after_detection_K"] for p in POLICIES}),
+        "T_max_K": key("default", "T_max_K"),
+        "ordering_T_max": _ordering(key("default", "T_max_K")),
+        "T_mean_after_detection_K": key("default", "T_mean_after_detection_K"),
+        "ordering_T_mean": _ordering(key("default", "T_mean_after_detection_K")),
         "soc_at_detection": d["zero_current"]["soc_at_detection"],
-        "ordering_T_max_other_seeds": orderings,
+        "other_seeds": {"seeds": seeds,
+                        "ordering_T_max": [_ordering({p: o[p]["T_max_K"] for p in POLICIES}) for o in other],
+                        "ordering_T_mean": [_ordering({p: o[p]["T_mean_after_detection_K"] for p in POLICIES})
+                                            for o in other]},
         "variants": {v: {"soc0": variants[v][0], "betas": list(variants[v][1]),
-                         "T_max_K": {p: meas[v][p]["T_max_K"] for p in POLICIES},
-                         "ordering_T_max": _ordering({p: meas[v][p]["T_max_K"] for p in POLICIES}),
+                         "T_max_K": key(v, "T_max_K"),
+                         "ordering_T_max": _ordering(key(v, "T_max_K")),
+                         "ordering_T_mean": _ordering(key(v, "T_mean_after_detection_K")),
+                         "ordering_T_end": _ordering(key(v, "T_end_K")),
                          "runs": meas[v]} for v in variants},
     }
     write_summary(out, summary)
@@ -747,49 +769,69 @@ def run_entropy(out: Path, quick: bool = False) -> dict:
     ax[3].set_ylabel("Q_rev [mW]")
     ax[3].set_xlabel("time [min]")
     plots.save(fig, out / "fig11_entropy.png")
-    # zoom on the peak of the default variant
-    fig, ax = plots.panels(1, title="Fig. 11 zoom: T after detection (betas 10, 1)")
-    for p, r in runs["default"].items():
-        m = (r.time >= T_FAULT_S) & (r.time <= T_FAULT_S + 600.0)
-        ax[0].plot(r.time[m] / 60.0, plots.degc(r["plant.T"][m]), color=colors[p], label=p)
-    ax[0].set_ylabel("T [degC]")
-    ax[0].set_xlabel("time [min]")
+    # T relative to the zero-current run: the differences are hundredths of a kelvin
+    fig, ax = plots.panels(len(variants), title="T - T(zero current) after the detection")
+    for a, v in zip(ax, variants):
+        ref = runs[v]["zero_current"]
+        for p, r in runs[v].items():
+            n = min(len(r.time), len(ref.time))
+            a.plot(r.time[:n] / 60.0, (r["plant.T"][:n] - ref["plant.T"][:n]) * 1e3,
+                   color=colors[p], label=p)
+        a.set_ylabel("dT [mK]")
+        a.set_title(f"{v}: SOC_0 {variants[v][0]}, betas {variants[v][1]}", fontsize=8, loc="left")
     ax[0].legend(fontsize=7)
-    plots.save(fig, out / "fig11_zoom.png")
+    ax[-1].set_xlabel("time [min]")
+    plots.save(fig, out / "fig11_difference.png")
 
     rows = []
     for v in variants:
         for p in POLICIES:
             x = meas[v][p]
             rows.append([v, p, _fmt(x["soc_at_detection"], 3), _fmt(_degc(x["T_max_K"]), 3),
-                         _fmt(_degc(x["T_mean_after_detection_K"]), 3), _fmt(_degc(x["T_end_K"]), 3),
-                         _fmt(x["Q_reversible_after_detection_J"], 2),
-                         _fmt(x["Q_irreversible_after_detection_J"], 2), _fmt(x["soc_end"], 3)])
-    body = markdown_table(["variant", "after detection", "SOC at det.", "T max [degC]",
-                           "T mean after det. [degC]", "T end [degC]", "Q_rev [J]", "Q_irr [J]",
-                           "SOC end"], rows)
-    ords = "\n".join(f"- {v} (SOC_0 {variants[v][0]}, betas {variants[v][1]}): "
-                     f"{summary['variants'][v]['ordering_T_max']}" for v in variants)
+                         _fmt(x["t_T_max_s"], 0), _fmt(_degc(x["T_mean_after_detection_K"]), 3),
+                         _fmt(_degc(x["T_end_K"]), 3),
+                         _fmt(x["P_reversible_mean_after_detection_W"] * 1e3, 2),
+                         _fmt(x["P_irreversible_mean_after_detection_W"] * 1e3, 2), _fmt(x["soc_end"], 3)])
+    body = markdown_table(["variant", "after detection", "SOC at det.", "T max [degC]", "at [s]",
+                           "T mean after det. [degC]", "T end [degC]", "mean Q_rev [mW]",
+                           "mean Q_irr [mW]", "SOC end"], rows)
+    ords = "\n".join(
+        f"- {v} (SOC_0 {variants[v][0]}, betas {variants[v][1]}): T max: "
+        f"{summary['variants'][v]['ordering_T_max']}; T mean after detection: "
+        f"{summary['variants'][v]['ordering_T_mean']}; T at the end: {summary['variants'][v]['ordering_T_end']}"
+        for v in variants)
+    dI = d["discharge_I_L"]
     notes = (
         f"Setup: {F_CASE_2_W:g} W at t = 10 min during the LQ charge from SOC {SOC_0} (SOC at "
         f"detection {_fmt(summary['soc_at_detection'], 3)}, above SOC_low = {soc_low:.3f} where this "
         f"cell's mu turns positive); window to t = {t_end:g} s, over which the I_L discharge "
-        f"stays above SOC_low (SOC end {_fmt(d['discharge_I_L']['soc_end'], 3)}). The second "
-        f"region (low_soc) starts at SOC {ENTROPY_SOC0_LOW}, so the fault is detected where mu < 0.\n\n"
-        f"Ordering of T max (lowest first):\n{ords}\n\nOther noise seeds (default variant): "
-        + "; ".join(orderings) + ".\n\n"
-        "Why: the entropic heat is -I T mu(SOC). Above SOC 0.654 a discharge (I > 0) cools by "
-        "I T mu, only ~5 mW at I_L = 0.5C (mu <= 0.1 mV/K for this LFP cell), and the charge "
-        "keeps heating by |I| T mu plus its Joule heat; below 0.654 the signs reverse and the "
-        "I_L discharge heats. Right after a charge the RC-pair voltage V_c is still negative, "
-        "so the irreversible heat I (OCV - V_t) = I V_c + I^2 R of the discharge is negative "
-        "too for a while (Q_irr column): part of the benefit of (iii) is that relaxation, not "
-        "entropy. Against a 3 W fault these are milliwatts: the temperature differences are "
-        "hundredths of a kelvin; the coolant law dominates.")
+        f"stays above SOC_low (SOC end {_fmt(dI['soc_end'], 3)}). "
+        + ("The low_soc variants start at SOC "
+           f"{ENTROPY_SOC0_LOW}, so the fault is detected where mu < 0. " if not quick else "")
+        + f"\n\nOrderings (lowest first):\n{ords}\n\nOther noise seeds {seeds} (default variant), "
+        "T max: " + "; ".join(summary["other_seeds"]["ordering_T_max"]) + ". T mean: "
+        + "; ".join(summary["other_seeds"]["ordering_T_mean"]) + ".\n\n"
+        "Why: the entropic heat is Q_rev = -I T mu(SOC). Where mu > 0 a discharge (I > 0) "
+        f"cools (mean Q_rev {_fmt(dI['P_reversible_mean_after_detection_W'] * 1e3, 1)} mW at I_L = "
+        "0.5C here) and a charge heats; where mu < 0 the signs reverse. Right after a charge "
+        "the RC-pair voltage V_c is still negative, so the irreversible heat "
+        "I (OCV - V_t) = I V_c + I^2 R of a discharge is negative for a while too (mean Q_irr "
+        f"{_fmt(dI['P_irreversible_mean_after_detection_W'] * 1e3, 1)} mW): part of the benefit of (iii) "
+        "is that relaxation, not entropy; it acts in the first minutes after the detection in "
+        "either SOC region, while the entropic term keeps its sign over the whole discharge "
+        "(the low_soc rows: mu < 0 there, and Q_rev of the discharge is positive). Against a "
+        "3 W fault these are milliwatts: the temperature differences are hundredths (default "
+        "weights) to tenths (paper weights) of a kelvin and the coolant law dominates; with "
+        "the default weights T peaks within a minute or two of the detection (column 'at'), so "
+        "T max mostly reflects the first minutes after it, while T mean and T end show the "
+        "longer-term effect of the current choice.")
     write_report(out, "Entropy effect (Fig. 11)", [
-        ("Result", body + "\n\n![Fig. 11](fig11_entropy.png)\n\n![zoom](fig11_zoom.png)"),
+        ("Result", body + "\n\n![Fig. 11](fig11_entropy.png)\n\n![difference](fig11_difference.png)"),
         ("Ours beside the paper", markdown_table(["", "ours", "paper"], [
-            ["ordering of T (lowest first)", summary["ordering_T_max"], PAPER["entropy"]["ordering"]],
+            ["ordering of T max (lowest first), betas (10, 1)", summary["ordering_T_max"],
+             PAPER["entropy"]["ordering"]],
+            ["same, paper betas (1, 5)", summary["variants"]["paper_betas"]["ordering_T_max"],
+             PAPER["entropy"]["ordering"]],
             ["SOC where mu turns positive", f"{soc_low:.3f}", "about 0.4 (Fig. 2)"]])),
         ("Notes", notes),
     ])
