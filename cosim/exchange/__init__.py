@@ -1,0 +1,16 @@
+"""Exchange with other tools (issue 6).
+
+* :mod:`cosim.exchange.portmap` - TOML port-map files: how a foreign plant FMU's
+  variables (names, units, current sign, cooling and fault-heat inputs, parameters) map
+  to the controller's signals; the master applies the map on the connections.
+* :mod:`cosim.exchange.check_plant` - ``cosim check-plant``: static checks of a plant FMU
+  against its map and a short open-loop sanity test.
+* :mod:`cosim.exchange.pfmu` - building pythonfmu FMUs (foreign plants in
+  ``models/foreign/``, the controller FMU) with units and a complete ModelStructure.
+* :mod:`cosim.exchange.controller_fmu` - the controller stack as a Co-Simulation FMU
+  (FMI 2.0 via pythonfmu, FMI 3.0 via pythonfmu3).
+* :mod:`cosim.exchange.ssp` - the closed loop as an SSP 1.0 archive; running one.
+"""
+from cosim.exchange.portmap import CANONICAL, PlantMap, PortMapError, PortSpec
+
+__all__ = ["CANONICAL", "PlantMap", "PortMapError", "PortSpec"]

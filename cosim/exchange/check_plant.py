@@ -1,0 +1,289 @@
+"""``cosim check-plant FMU --map MAP.toml``: is this plant FMU usable by the controller?
+
+Three stages, each reported line by line (PASS / FAIL / WARN / INFO / SKIP):
+
+1. **FMU**: fmpy's ``validate_fmu`` on the model description (any message is a FAIL).
+2. **Map**: the port map against the FMU (:meth:`PlantMap.findings`): mapped variables
+   exist (with close matches when not), have the causality and type a signal needs, and
+   units compatible with the canonical units.
+3. **Open-loop sanity test** through the master with the map applied, in canonical units
+   (I > 0 discharge, K, W), from ``soc0`` at the cell's ambient temperature:
+
+   ============  =========  ===============================================================
+   phase         duration   input
+   ============  =========  ===============================================================
+   rest          120 s      I = 0
+   charge        300 s      I = -1C (1C of the controller's cell model)
+   rest          60 s       I = 0
+   fault heat    300 s      f = 5 W (if [inputs.f] is mapped)
+   coolant step  300 s      T_inf = ambient + 10 K (if [inputs.T_inf] is mapped)
+   ============  =========  ===============================================================
+
+   Checks: the initial SOC is the requested one; the rest voltage is inside the cell's
+   window [V_min, V_max] (a value far outside names the likely unit slip, e.g. mV); the
+   rest temperature is plausible (within 15 K of ambient: catches degC read as K);
+   charging raises SOC (by about 1C * 300 s / capacity) and the terminal voltage (a fall
+   means the current sign is reversed); the fault heat and a warmer coolant raise the
+   temperature (by at least half of what the controller's lumped thermal model predicts).
+
+The thresholds come from the controller's cell model (``cosim.control.DEFAULT_MODEL``
+unless another is given): the test says whether the plant is consistent with what the
+controller assumes, which is what matters for running the controller against it.
+"""
+from __future__ import annotations
+
+import math
+import os
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from cosim.exchange.portmap import PlantMap, PortMapError
+
+__all__ = ["Check", "PlantReport", "check_plant", "PHASES"]
+
+#: (name, start [s], end [s]) of the open-loop test phases
+PHASES = (("rest", 0.0, 120.0), ("charge", 120.0, 420.0), ("rest2", 420.0, 480.0),
+          ("fault", 480.0, 780.0), ("coolant", 780.0, 1080.0))
+FAULT_W = 5.0
+COOLANT_STEP_K = 10.0
+
+
+@dataclass
+class Check:
+    """One line of the report: ``status`` PASS, FAIL, WARN, INFO or SKIP."""
+
+    name: str
+    status: str
+    message: str
+
+    def __str__(self):
+        return f"{self.status:5s} {self.name}: {self.message}"
+
+
+@dataclass
+class PlantReport:
+    fmu: Path
+    map: Path | None
+    checks: list[Check] = field(default_factory=list)
+    #: measured values of the sanity test (SI, canonical): e.g. "V_rest", "dSOC_charge"
+    values: dict[str, float] = field(default_factory=dict)
+
+    @property
+    def ok(self) -> bool:
+        return not any(c.status == "FAIL" for c in self.checks)
+
+    def failed(self) -> list[Check]:
+        return [c for c in self.checks if c.status == "FAIL"]
+
+    def add(self, name, status, message):
+        self.checks.append(Check(name, status, message))
+
+    def text(self) -> str:
+        head = f"check-plant {self.fmu}" + (f" with map {self.map}" if self.map else "")
+        lines = [head] + [f"  {c}" for c in self.checks]
+        n_fail = len(self.failed())
+        lines.append(f"  result: {'OK' if self.ok else f'{n_fail} check(s) FAILED'}")
+        return "\n".join(lines)
+
+
+def _phase_index(t: np.ndarray, time: float) -> int:
+    """Index of the last sample at or before ``time``."""
+    return int(np.searchsorted(t, time + 1e-9) - 1)
+
+
+def check_plant(fmu: str | os.PathLike, pmap: PlantMap | str | os.PathLike, *,
+                soc0: float = 0.5, model=None, step: float = 1.0) -> PlantReport:
+    """Check ``fmu`` against the port map ``pmap`` (a :class:`PlantMap` or a TOML path);
+    see the module docstring. Never raises for a bad FMU or map: problems are FAIL lines."""
+    from cosim.control import DEFAULT_MODEL
+
+    m = DEFAULT_MODEL if model is None else model
+    fmu = Path(fmu)
+    rep = PlantReport(fmu, None)
+    if not isinstance(pmap, PlantMap):
+        rep.map = Path(pmap)
+        try:
+            pmap = PlantMap.load(pmap)
+        except PortMapError as e:
+            rep.add("map", "FAIL", str(e))
+            return rep
+    else:
+        rep.map = pmap.path
+    if not fmu.is_file():
+        rep.add("fmu", "FAIL", f"no FMU at {fmu}")
+        return rep
+    # 1. the FMU
+    from fmpy.validation import validate_fmu
+
+    try:
+        problems = validate_fmu(str(fmu))
+    except Exception as e:  # noqa: BLE001 - report, do not crash
+        problems = [f"cannot be read: {type(e).__name__}: {e}"]
+    if problems:
+        for p in problems:
+            rep.add("fmu", "FAIL", f"fmpy validate_fmu: {p}")
+    else:
+        rep.add("fmu", "PASS", "fmpy validate_fmu: no messages")
+    # 2. the map
+    try:
+        findings = pmap.findings(fmu)
+    except Exception as e:  # noqa: BLE001
+        rep.add("map", "FAIL", f"cannot read the model description: {e}")
+        return rep
+    level = {"error": "FAIL", "warning": "WARN", "info": "INFO"}
+    for f in findings:
+        rep.add(f"map {f.key}", level[f.level], f.message)
+    if not any(f.level == "error" for f in findings):
+        mapped = ", ".join(f"{sig}<-{s.variable}" for (sec, sig), s in pmap.ports.items()
+                           if sec in ("inputs", "outputs"))
+        rep.add("map", "PASS", f"all mapped variables fit ({mapped})")
+    for sig, what in (("T_inf", "cooling input: Mode 2 cannot command the coolant"),
+                      ("f", "fault-heat input: fault injection is not possible")):
+        if not pmap.has("inputs", sig):
+            rep.add(f"map [inputs.{sig}]", "WARN", f"not mapped - no {what}")
+    if not rep.ok:
+        rep.add("open-loop test", "SKIP", "fix the FAIL lines above first")
+        return rep
+    # 3. the open-loop sanity test
+    _sanity_test(rep, fmu, pmap, m, soc0, step)
+    return rep
+
+
+def _sanity_test(rep: PlantReport, fmu: Path, pmap: PlantMap, m, soc0: float, step: float):
+    from cosim.blocks import Signal
+    from cosim.master import CosimError, System
+
+    T_amb = m.T_ambient
+    I1C = m.one_C
+    has_f, has_tinf = pmap.has("inputs", "f"), pmap.has("inputs", "T_inf")
+    has_soc = pmap.has("outputs", "SOC")
+    end = PHASES[-1][2] if has_tinf else (PHASES[-2][2] if has_f else PHASES[2][2])
+    try:
+        mp = pmap.instantiate(fmu, "plant", soc0=soc0 if pmap.has("initial", "SOC") else None,
+                              T0=T_amb if pmap.has("initial", "T") else None,
+                              debug_logging=True)  # pythonfmu FMUs forward errors only then
+    except Exception as e:  # noqa: BLE001
+        rep.add("open-loop test", "FAIL", f"cannot instantiate the plant block: {e}")
+        return
+    s = System(step)
+    s.add(mp.block)
+    s.add(Signal("current", lambda t: -I1C if 120.0 <= t < 420.0 else 0.0, "I", "A"))
+    mp.connect_input(s, "current.I", "I")
+    if has_f:
+        s.add(Signal("fault", lambda t: FAULT_W if 480.0 <= t < 780.0 else 0.0, "f", "W"))
+        mp.connect_input(s, "fault.f", "f")
+    if has_tinf:
+        s.add(Signal("coolant", lambda t: T_amb + (COOLANT_STEP_K if t >= 780.0 else 0.0), "T_inf", "K"))
+        mp.connect_input(s, "coolant.T_inf", "T_inf")
+    try:
+        r = s.run(end)
+    except CosimError as e:
+        rep.add("open-loop test", "FAIL", f"the run failed: {e}")
+        return
+    finally:
+        s.close()
+    t = r.time
+    V = mp.signal(r, "V_t")
+    T = mp.signal(r, "T")
+    soc = mp.signal(r, "SOC") if has_soc else None
+    k_rest, k_charge, k_rest2 = (_phase_index(t, x) for x in (120.0, 420.0, 480.0))
+    v = rep.values
+    v.update(V_rest=float(V[k_rest]), T_rest=float(T[k_rest]), V_charged=float(V[k_charge]))
+
+    # initial state
+    if has_soc:
+        v["SOC_0"] = float(soc[0])
+        if pmap.has("initial", "SOC"):
+            ok = abs(soc[0] - soc0) < 0.01
+            rep.add("initial SOC", "PASS" if ok else "FAIL",
+                    f"SOC(0) = {soc[0]:.4f} for a requested {soc0:.4f}" +
+                    ("" if ok else f": check the unit of [initial.SOC] ({pmap.spec('initial', 'SOC').variable})"))
+    # rest voltage
+    vr = V[k_rest]
+    if m.V_min <= vr <= m.V_max:
+        rep.add("rest voltage", "PASS", f"V_t = {vr:.4f} V after 120 s rest at SOC {soc0}, inside "
+                                        f"[{m.V_min}, {m.V_max}] V")
+    else:
+        hint = ""
+        if m.V_min <= vr * 1e-3 <= m.V_max:
+            hint = f": {vr:.1f} looks like mV - set unit = \"mV\" in [outputs.V_t]"
+        elif not math.isfinite(vr) or vr <= 0:
+            hint = ": check [outputs.V_t] (variable and unit)"
+        rep.add("rest voltage", "FAIL", f"V_t = {vr:.6g} V at rest is outside [{m.V_min}, {m.V_max}] V{hint}")
+    # rest temperature
+    tr = T[k_rest]
+    if abs(tr - T_amb) <= 15.0:
+        rep.add("rest temperature", "PASS", f"T = {tr - 273.15:.2f} degC at rest (ambient "
+                                            f"{T_amb - 273.15:.2f} degC)")
+    else:
+        hint = ""
+        if abs(tr + 273.15 - T_amb) <= 15.0:
+            hint = ": looks like degC read as K - set unit = \"degC\" in [outputs.T]"
+        elif abs(tr - 273.15 - T_amb) <= 15.0:
+            hint = ": looks like K read as degC - set unit = \"K\" in [outputs.T]"
+        rep.add("rest temperature", "FAIL", f"T = {tr:.6g} K at rest, not within 15 K of the "
+                                            f"ambient {T_amb} K{hint}")
+    # charging
+    sign_hint = (f"; the charge was I = {-I1C:.4g} A canonical = "
+                 f"{pmap.spec('inputs', 'I').from_canonical().apply(-I1C):.4g} "
+                 f"{pmap.spec('inputs', 'I').fmu_unit or 'A'} as {pmap.spec('inputs', 'I').variable}: "
+                 f"is the sign in [inputs.I] right?")
+    if has_soc:
+        dsoc = float(soc[k_charge] - soc[k_rest])
+        expect = I1C * 300.0 * m.theta0
+        v["dSOC_charge"] = dsoc
+        v["dSOC_expected"] = expect
+        if dsoc <= 0:
+            rep.add("charging raises SOC", "FAIL", f"SOC changed by {dsoc:+.4f} during 300 s of "
+                                                   f"1C charge{sign_hint}")
+        elif 0.5 * expect <= dsoc <= 2.0 * expect:
+            rep.add("charging raises SOC", "PASS", f"dSOC = {dsoc:+.4f} over 300 s at 1C "
+                                                   f"(controller model: {expect:+.4f})")
+        else:
+            rep.add("charging raises SOC", "WARN", f"dSOC = {dsoc:+.4f} over 300 s at 1C, the "
+                                                   f"controller's model expects {expect:+.4f}: the "
+                                                   f"capacity (or the current scale) differs by more "
+                                                   f"than a factor 2")
+    else:
+        rep.add("charging raises SOC", "SKIP", "no [outputs.SOC] in the map")
+    dv = float(V[k_charge] - V[k_rest])
+    v["dV_charge"] = dv
+    if dv > 0:
+        rep.add("charging raises voltage", "PASS", f"V_t {V[k_rest]:.4f} V -> {V[k_charge]:.4f} V")
+    else:
+        rep.add("charging raises voltage", "FAIL", f"V_t {V[k_rest]:.4f} V -> {V[k_charge]:.4f} V "
+                                                   f"during the charge{sign_hint}")
+    # heating
+    tau = m.mCp / m.hA
+
+    def heating(name, k0, k1, step_eq, T_inf0, what):
+        # effect of the stimulus = T(end) - what the lumped model predicts without it
+        # (relaxation from T(k0) towards the coolant T_inf0); expected effect: the step of
+        # the equilibrium temperature step_eq [K] times (1 - exp(-300 s / tau))
+        T0, T1 = float(T[k0]), float(T[k1])
+        baseline = T_inf0 + (T0 - T_inf0) * math.exp(-300.0 / tau)
+        effect = T1 - baseline
+        expect = step_eq * (1.0 - math.exp(-300.0 / tau))
+        v[f"dT_{name}"] = effect
+        v[f"dT_{name}_expected"] = expect
+        text = (f"T {T0 - 273.15:.2f} -> {T1 - 273.15:.2f} degC in 300 s: {effect:+.2f} K above "
+                f"the relaxation without it (controller model: {expect:+.2f} K)")
+        if effect >= 0.5 * expect:
+            rep.add(f"{what} raises temperature", "PASS", text)
+        elif effect > 0:
+            rep.add(f"{what} raises temperature", "WARN", text + ": heat capacity or cooling differ")
+        else:
+            rep.add(f"{what} raises temperature", "FAIL", text + f": check the unit and sign of [inputs."
+                                                                 f"{'f' if name == 'fault' else 'T_inf'}]")
+
+    if has_f:
+        heating("fault", k_rest2, _phase_index(t, 780.0), FAULT_W / m.hA, T_amb, "fault heat")
+    else:
+        rep.add("fault heat raises temperature", "SKIP", "no [inputs.f] in the map")
+    if has_tinf:
+        heating("coolant", _phase_index(t, 780.0), _phase_index(t, 1080.0), COOLANT_STEP_K, T_amb,
+                "warmer coolant")
+    else:
+        rep.add("warmer coolant raises temperature", "SKIP", "no [inputs.T_inf] in the map")

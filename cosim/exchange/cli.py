@@ -1,0 +1,181 @@
+"""Subcommands of ``cosim`` for exchange with other tools (issue 6).
+
+* ``cosim check-plant FMU --map MAP.toml [--soc0 0.5] [--cell CELL.toml]``
+* ``cosim export-controller [--fmi 2|3|both] [--out PATH]``
+* ``cosim export-ssp [--plant FMU [--map MAP]] [--controller FMU] [--out loop.ssp] ...``
+* ``cosim run-ssp ARCHIVE [--t-end S] [--jacobi] [--fmpy] [--csv OUT]``
+* ``cosim export-foreign [--only ecm2rc|pybamm_lfp]``: build the foreign-plant FMUs of
+  ``models/foreign/`` into ``fmus/``.
+
+Exit codes: 0 success, 1 a failed check or build, 2 bad arguments.
+"""
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+FOREIGN = {
+    "ecm2rc": ("models/foreign/ecm2rc/ThermalEcm2RC.py", "models/foreign/ecm2rc/ThermalEcm2RC.toml"),
+    "pybamm_lfp": ("models/foreign/pybamm_lfp/PybammSPMeLFP.py",
+                   "models/foreign/pybamm_lfp/PybammSPMeLFP.toml"),
+}
+
+
+def _repo() -> Path:
+    from cosim.build import REPO_ROOT
+    return Path(REPO_ROOT)
+
+
+def _controller_model(cell):
+    if cell is None:
+        return None
+    from cosim.cell import load_cell
+    from cosim.control import CellModel
+    return CellModel(load_cell(cell))
+
+
+def _cmd_check_plant(args) -> int:
+    from cosim.exchange.check_plant import check_plant
+
+    rep = check_plant(args.fmu, args.map, soc0=args.soc0, model=_controller_model(args.cell))
+    print(rep.text())
+    return 0 if rep.ok else 1
+
+
+def _cmd_export_controller(args) -> int:
+    from cosim.exchange.controller_fmu import export_controller
+
+    versions = {"2": [2], "3": [3], "both": [2, 3]}[args.fmi]
+    for v in versions:
+        dest = args.out if (args.out and len(versions) == 1) else None
+        print(export_controller(dest, fmi_version=v))
+    return 0
+
+
+def _cmd_export_foreign(args) -> int:
+    from cosim.exchange.pfmu import build_fmu
+
+    names = [args.only] if args.only else list(FOREIGN)
+    for n in names:
+        script, _ = FOREIGN[n]
+        print(build_fmu(_repo() / script, _repo() / "fmus"))
+    return 0
+
+
+def _cmd_export_ssp(args) -> int:
+    from cosim import build
+    from cosim.exchange.controller_fmu import export_controller
+    from cosim.exchange.portmap import PlantMap
+    from cosim.exchange.ssp import write_ssp
+
+    pmap = PlantMap.load(args.map) if args.map else None
+    if args.plant:
+        plant = Path(args.plant)
+    elif pmap is not None:
+        plant = pmap.fmu_path()
+    else:
+        plant = Path(build.ensure_fmus()["2.0"])
+    ctrl = Path(args.controller) if args.controller else _repo() / "fmus" / "ChargeController.fmu"
+    if not ctrl.is_file():
+        if args.controller:
+            print(f"cosim export-ssp: no controller FMU at {ctrl}", file=sys.stderr)
+            return 2
+        ctrl = export_controller(ctrl)
+    params = {"mode1": 1 if args.mode1 == "lq" else 2, "soc_r": args.soc_r}
+    if args.c_rate is not None:
+        params["c_rate"] = args.c_rate
+    if args.cell:
+        params["cell_file"] = str(Path(args.cell).resolve())
+    out = write_ssp(args.out, plant, ctrl, plant_map=pmap, soc0=args.soc0,
+                    controller_parameters=params, step=args.step, stop_time=args.stop_time,
+                    coolant=not args.no_coolant)
+    print(out)
+    return 0
+
+
+def _cmd_run_ssp(args) -> int:
+    import numpy as np
+
+    from cosim.exchange.ssp import run_ssp, simulate_with_fmpy
+    from cosim.recorder import write_csv
+
+    if args.fmpy:
+        res = simulate_with_fmpy(args.archive, t_end=args.t_end)
+        names = [n for n in res.dtype.names if n != "time"]
+        sig = res
+    else:
+        r = run_ssp(args.archive, t_end=args.t_end, method="jacobi" if args.jacobi else "gauss-seidel",
+                    sampled=args.jacobi)
+        names, sig = [n for n in r.names if n != "time"], r.signals
+    if args.csv:
+        write_csv(args.csv, sig)
+        print(args.csv)
+    for n in names:
+        x = np.asarray(sig[n], dtype=float)
+        print(f"{n}: final {x[-1]:.6g}, min {x.min():.6g}, max {x.max():.6g}")
+    return 0
+
+
+def _guard(fn):
+    """Errors with a clear message (file, key, variable) exit 1 without a traceback."""
+    import functools
+
+    @functools.wraps(fn)
+    def run(args):
+        from cosim.exchange.pfmu import BuildError
+        from cosim.exchange.portmap import PortMapError
+        from cosim.exchange.ssp import SspError
+        from cosim.master import CosimError
+
+        try:
+            return fn(args)
+        except (PortMapError, SspError, BuildError, CosimError, FileNotFoundError) as e:
+            print(f"cosim {args.command}: {e}", file=sys.stderr)
+            return 1
+    return run
+
+
+def configure(sub) -> None:
+    """Add the exchange subcommands to the ``cosim`` subparsers ``sub``."""
+    p = sub.add_parser("check-plant", help="check a plant FMU against a port map (static checks "
+                                           "+ open-loop sanity test)")
+    p.add_argument("fmu", help="plant FMU (FMI 2.0/3.0, Co-Simulation or Model Exchange)")
+    p.add_argument("--map", required=True, help="port-map TOML (see cosim/exchange/portmap.py)")
+    p.add_argument("--soc0", type=float, default=0.5, help="initial SOC of the test [1] (default 0.5)")
+    p.add_argument("--cell", help="cell TOML of the controller's model (default the nominal cell)")
+    p.set_defaults(func=_guard(_cmd_check_plant))
+
+    p = sub.add_parser("export-controller", help="build the controller stack as a Co-Simulation "
+                                                 "FMU (fmus/ChargeController.fmu)")
+    p.add_argument("--fmi", choices=("2", "3", "both"), default="2", help="FMI version (default 2)")
+    p.add_argument("--out", help="FMU path (default fmus/ChargeController[-fmi3].fmu)")
+    p.set_defaults(func=_guard(_cmd_export_controller))
+
+    p = sub.add_parser("export-foreign", help="build the foreign-plant FMUs of models/foreign/ into fmus/")
+    p.add_argument("--only", choices=sorted(FOREIGN), help="build only this one")
+    p.set_defaults(func=_guard(_cmd_export_foreign))
+
+    p = sub.add_parser("export-ssp", help="write the closed loop (plant FMU + controller FMU) as "
+                                          "an SSP 1.0 archive")
+    p.add_argument("--plant", help="plant FMU (default fmus/Battery.fmu, or the map's [plant] fmu)")
+    p.add_argument("--map", help="port map of a foreign plant")
+    p.add_argument("--controller", help="controller FMU (default fmus/ChargeController.fmu, built if missing)")
+    p.add_argument("--out", default="out/ChargingLoop.ssp", help="archive path (default out/ChargingLoop.ssp)")
+    p.add_argument("--mode1", choices=("lq", "cccv"), default="lq", help="Mode 1 law (default lq)")
+    p.add_argument("--soc0", type=float, default=0.6, help="initial SOC [1] (default 0.6)")
+    p.add_argument("--soc-r", dest="soc_r", type=float, default=0.98, help="target SOC [1] (default 0.98)")
+    p.add_argument("--c-rate", dest="c_rate", type=float, help="CCCV rate in C")
+    p.add_argument("--cell", help="cell TOML of the controller's model (a controller parameter)")
+    p.add_argument("--step", type=float, default=1.0, help="communication step [s] (default 1)")
+    p.add_argument("--stop-time", dest="stop_time", type=float, default=2000.0, help="stop time [s]")
+    p.add_argument("--no-coolant", action="store_true",
+                   help="leave the plant's cooling input unconnected (for fmpy's simulate_ssp)")
+    p.set_defaults(func=_guard(_cmd_export_ssp))
+
+    p = sub.add_parser("run-ssp", help="run an SSP archive with this project's master (or fmpy's)")
+    p.add_argument("archive")
+    p.add_argument("--t-end", dest="t_end", type=float, help="end time [s] (default: DefaultExperiment)")
+    p.add_argument("--jacobi", action="store_true", help="Jacobi master, all FMUs sampled")
+    p.add_argument("--fmpy", action="store_true", help="run with fmpy.ssp.simulation.simulate_ssp")
+    p.add_argument("--csv", help="write the signals to this CSV file")
+    p.set_defaults(func=_guard(_cmd_run_ssp))

@@ -1,0 +1,125 @@
+"""The controller stack behind the controller FMU: sampling and direct feedthrough.
+
+:class:`ControllerCore` wraps :class:`cosim.control.ChargeController` (estimator, fault
+observer, decision maker, Mode 1, Mode 2) with the FMI Co-Simulation timing the Python
+block has in the master:
+
+* the command is computed from the inputs at a communication point t and applied over
+  [t, t + dt) - a *direct feedthrough* of ``V_t`` and ``T`` (declared in the FMU's
+  ModelStructure; ``I`` is the current the last ``V_t`` was measured with, not direct);
+* the controller samples its inputs once per communication point, at the first output
+  read or at ``doStep``, whichever comes first. A master that sets the inputs at t and
+  then reads the outputs (this project's master with ``direct_feedthrough=True``, or any
+  Gauss-Seidel master ordering the controller after the plant) gets exactly the
+  Python block's behaviour; a Jacobi master that reads the outputs after ``doStep``
+  (fmpy's ``simulate_ssp``) gets the command of the previous sample - one step of
+  measurement delay, as a real sampled controller with computation delay would have;
+* a sample with an implausible measurement (``V_t <= 0`` V or ``T <= 0`` K: a master that
+  has not delivered a value yet, e.g. connectors initialised to 0) holds the initial
+  outputs (no current, nominal coolant) and does not advance the estimator/observer;
+  ``n_invalid`` counts such samples. Such a sample is not final: a later output read at
+  the same communication point with valid inputs samples again (this lets a master
+  initialize the controller before the plant, whose outputs are not known yet). The
+  stack is started (``ChargeController.start``: observer temperature, estimator) at the
+  first valid sample, not at initialization, where a master may not have set the inputs.
+
+No fmpy/pythonfmu here: the FMI slave classes (``ChargeController.py`` for FMI 2.0,
+``ChargeController3.py`` for FMI 3.0) only declare the variables and forward.
+"""
+from __future__ import annotations
+
+import math
+
+
+class ControllerCore:
+    """Parameters (attributes, set before :meth:`initialize`): ``mode1`` (1 = LQ, 2 =
+    CCCV), ``soc_r`` [1], ``dod`` [1], ``c_rate`` [1] (multiple of 1C), ``f_th`` [W], ``period`` [s],
+    ``soc0`` [1] (< 0: from the OCV at the first measurement), ``sigma_V_model`` [V],
+    ``sigma_theta0_rel`` [1], ``cell_file`` (TOML of the controller's cell model; "" =
+    the nominal cell). Inputs ``I`` [A], ``V_t`` [V], ``T`` [K]; outputs ``I_cmd`` [A],
+    ``T_inf_cmd`` [K], ``mode`` [1], ``f_hat`` [W], ``SOC_hat`` [1]."""
+
+    def __init__(self):
+        self.mode1 = 1
+        self.soc_r = 0.98
+        self.dod = 0.5
+        self.c_rate = 1.0
+        self.f_th = 2.0
+        self.period = 1.0
+        self.soc0 = -1.0
+        self.sigma_V_model = 2e-3
+        self.sigma_theta0_rel = 0.15
+        self.cell_file = ""
+        self.I = 0.0
+        self.V_t = 0.0
+        self.T = 0.0
+        self.I_cmd = 0.0
+        self.T_inf_cmd = 298.15
+        self.mode = 1.0
+        self.f_hat = 0.0
+        self.SOC_hat = 0.0
+        self.n_invalid = 0
+        self.ctrl = None
+        self.t = 0.0
+        self._sampled_at = math.nan
+        self._valid = False
+        self._started = False
+
+    def initialize(self, t0: float) -> None:
+        """Build the controller stack (the LQ gain table takes about a second)."""
+        from cosim.control import CellModel, ChargeController, DEFAULT_MODEL
+
+        if self.cell_file:
+            from cosim.cell import load_cell
+            model = CellModel(load_cell(self.cell_file))
+        else:
+            model = DEFAULT_MODEL
+        mode1 = {1: "lq", 2: "cccv"}.get(int(self.mode1))
+        if mode1 is None:
+            raise ValueError(f"mode1 must be 1 (LQ) or 2 (CCCV), got {self.mode1}")
+        est = {"sigma_V_model": float(self.sigma_V_model),
+               "sigma_theta0_rel": float(self.sigma_theta0_rel)}
+        if self.soc0 >= 0.0:
+            est["soc0"] = float(self.soc0)
+        self.ctrl = ChargeController("controller_fmu", model=model, period=float(self.period),
+                                     mode1=mode1, soc_r=float(self.soc_r), dod=float(self.dod),
+                                     c_rate=float(self.c_rate), f_th=float(self.f_th),
+                                     estimator=est)
+        self.I_cmd, self.T_inf_cmd, self.mode, self.f_hat = self.ctrl.initial_outputs
+        self._started = False
+        self.t = float(t0)
+        self._sampled_at = math.nan
+
+    def sample(self) -> None:
+        """Compute the command at the present communication point (once per point)."""
+        if self.ctrl is None or (self._sampled_at == self.t and self._valid):
+            return
+        self._sampled_at = self.t
+        self._valid = self.V_t > 0.0 and self.T > 0.0
+        if not self._valid:
+            self.n_invalid += 1
+            self.I_cmd, self.T_inf_cmd, self.mode, self.f_hat = self.ctrl.initial_outputs
+            return
+        u = (self.I, self.V_t, self.T)
+        if not self._started:  # start (estimator, observer T_hat) from the first valid sample
+            self.ctrl.start(self.t, u)
+            self._started = True
+        out = self.ctrl.step(self.t, float(self.period), u)
+        self.I_cmd, self.T_inf_cmd, self.mode, self.f_hat = (float(x) for x in out)
+        self.SOC_hat = self.ctrl.estimator.soc
+
+    def output(self, name: str) -> float:
+        self.sample()
+        return getattr(self, name)
+
+    def do_step(self, t: float, dt: float) -> str | None:
+        """Finish the sample at t (if no output was read) and move to t + dt. Returns an
+        error message, or None."""
+        if abs(dt - self.period) > 1e-9 * max(1.0, self.period):
+            return (f"communication step {dt} s at t = {t} s differs from the controller's "
+                    f"sample period {self.period} s (set the parameter 'period')")
+        if abs(t - self.t) > 1e-9 * max(1.0, abs(t)):
+            self.t = float(t)  # not the point the outputs were read at: sample at the host's t
+        self.sample()
+        self.t = float(t) + float(dt)
+        return None
