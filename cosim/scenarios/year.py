@@ -196,7 +196,7 @@ def run(out: Path, quick: bool = False, days: float | None = None, rep_days: flo
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     days = days if days is not None else (14.0 if quick else YEAR_DAYS)
-    rep_days = rep_days if rep_days is not None else (7.0 if quick else 7.0)
+    rep_days = 7.0 if rep_days is None else rep_days
     n_rep = int(math.ceil(days / rep_days))
     keep = tuple(sorted({0, n_rep // 2, n_rep - 1}))
     workers = workers or min(len(PROTOCOLS), os.cpu_count() or 1)
