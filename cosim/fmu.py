@@ -20,6 +20,18 @@ This is the only module of the package that talks to fmpy and to FMI libraries.
   ``last_message`` keeps the last one (errors preferred) for error reports.
 * ``finish()`` always terminates and frees the instance, unloads the library and removes
   the extracted directory, also after an error (the master calls it in ``finally``).
+* Bad files (:mod:`cosim.archive`): the archive is checked before anything is extracted
+  (corrupt zip, entries escaping the folder, symlinks, zip bombs), extraction writes only
+  into the block's own temporary folder, ``modelDescription.xml`` must be well-formed,
+  schema-valid and of FMI 2.0/3.x, the binary for this platform must be there (the
+  error lists the platforms the FMU has), and requested variables must exist (the
+  error suggests close matches). All such errors are ``ValueError``/``KeyError`` naming
+  the block, the FMU file and the entry, line or variable.
+* ``isolate=True`` (:mod:`cosim.isolation`) runs the FMU in a worker process: a crash,
+  ``abort()`` or a hang (``timeout`` seconds per call) of the FMU becomes an
+  :class:`~cosim.master.FmuError` naming the block, the FMI function and the time,
+  while the master survives and keeps what it recorded. Recommended for FMUs from other
+  tools. Semantics and results are the same as in-process.
 
 Timing semantics (see :mod:`cosim.master`): in the default *sampled* mode the block's
 outputs at tick t are those after its previous step (outputs at communication point t,
@@ -32,6 +44,7 @@ blocks feeding those inputs, and a cycle through it is an algebraic loop.
 """
 from __future__ import annotations
 
+import atexit
 import ctypes
 import logging
 import math
@@ -39,14 +52,15 @@ import os
 import shutil
 import tempfile
 import weakref
-import zipfile
 from collections import deque
 from ctypes import POINTER, addressof, byref, c_bool, c_double, c_int, c_size_t, c_uint, c_uint32, c_void_p
 from typing import Any, Mapping, Sequence
 
 import numpy as np
 
+from . import archive
 from .blocks import Block
+from .config import suggest
 from .master import FmuError, FmuTerminate
 from . import ports
 
@@ -162,7 +176,13 @@ class FmuBlock(Block):
     rtol, atol, max_step, event_tol : Model Exchange integrator settings (atol is
         multiplied by each state's nominal value; max_step [s]; event_tol [s]).
     tolerance : tolerance passed to the FMU at initialization (None: not defined).
-    validate : validate the model description with fmpy when loading.
+    validate : also run fmpy's semantic checks of the model description (unique names,
+        start values, causality/variability combinations); the XML schema is always checked.
+    isolate : run the FMU in a separate worker process (see :mod:`cosim.isolation`);
+        recommended for FMUs from other tools.
+    timeout : with ``isolate``, the longest wall time [s] one FMU call may take before the
+        FMU counts as hanging (None: no limit).
+    limits : :class:`cosim.archive.ArchiveLimits` for the FMU archive (default sizes).
     """
 
     def __init__(self, name: str, path: str | os.PathLike, *, inputs: Sequence[str] | None = None,
@@ -171,22 +191,36 @@ class FmuBlock(Block):
                  direct_feedthrough: bool = False, debug_logging: bool = False,
                  rtol: float = 1e-6, atol: float = 1e-9, max_step: float | None = None,
                  event_tol: float = 1e-10, tolerance: float | None = None,
-                 validate: bool = False):
+                 validate: bool = False, isolate: bool = False, timeout: float | None = 60.0,
+                 limits: archive.ArchiveLimits | None = None):
         super().__init__(name, period)
-        from fmpy import read_model_description
-
         self.path = os.fspath(path)
         if not os.path.isfile(self.path):
             raise FileNotFoundError(f"FmuBlock {name!r}: no FMU at {self.path}")
+        self.limits = limits or archive.DEFAULT_LIMITS
+        if timeout is not None and not (timeout > 0):
+            raise ValueError(f"FmuBlock {name!r}: timeout must be positive (seconds) or None, got {timeout!r}")
+        self.isolate = bool(isolate)
+        self.timeout = timeout
+        self._init_kwargs = dict(inputs=inputs, outputs=outputs, start=dict(start or {}),
+                                 period=period, interface=interface,
+                                 direct_feedthrough=direct_feedthrough, debug_logging=debug_logging,
+                                 rtol=rtol, atol=atol, max_step=max_step, event_tol=event_tol,
+                                 tolerance=tolerance, validate=False, limits=limits)
         try:
-            md = read_model_description(self.path, validate=validate)
-        except Exception as e:  # noqa: BLE001 - report which FMU failed
-            raise ValueError(f"FmuBlock {name!r}: cannot read the model description of "
-                             f"{self.path}: {e}") from e
+            md = archive.read_model_description(self.path, limits=self.limits)
+        except archive.FmuArchiveError as e:
+            raise archive.FmuArchiveError(f"FmuBlock {name!r}: {e}", path=e.path, entry=e.entry,
+                                          line=e.line, element=e.element) from None
+        if validate:
+            from fmpy.validation import validate_model_description
+            problems = validate_model_description(md, validate_variable_names=True)
+            if problems:
+                raise archive.FmuArchiveError(
+                    f"FmuBlock {name!r}: {self.path}: {archive.MD_NAME}: " + "; ".join(problems),
+                    path=self.path, entry=archive.MD_NAME)
         self.model_description = md
         self.fmi_version = int(md.fmiVersion.split(".")[0])
-        if self.fmi_version not in (2, 3):
-            raise ValueError(f"FmuBlock {name!r}: FMI {md.fmiVersion} is not supported (2.0, 3.0)")
         if interface is None:
             interface = "cs" if md.coSimulation is not None else "me"
         interface = interface.lower()
@@ -220,8 +254,10 @@ class FmuBlock(Block):
             for n in names:
                 var = self.variables.get(n)
                 if var is None:
-                    raise KeyError(f"FmuBlock {name!r}: the FMU has no variable {n!r}; "
-                                   f"{what}s: {', '.join(self._names_of(causalities))}")
+                    close = suggest(n, self.variables, n=3)
+                    hint = f" (did you mean {', '.join(map(repr, close))}?)" if close else ""
+                    raise KeyError(f"FmuBlock {name!r}: the FMU {self.path} has no variable {n!r}"
+                                   f"{hint}; {what}s: {', '.join(self._names_of(causalities))}")
                 if var.type not in _REAL_TYPES:
                     raise TypeError(f"FmuBlock {name!r}: {what} {n!r} is {var.type}; ports must be "
                                     f"Real/Float64 (set other types with start= or events)")
@@ -266,7 +302,10 @@ class FmuBlock(Block):
         self.start_values: dict[str, Any] = dict(start or {})
         for n in self.start_values:
             if n not in self.variables:
-                raise KeyError(f"FmuBlock {name!r}: start value for unknown variable {n!r}")
+                close = suggest(n, self.variables, n=3)
+                hint = f" (did you mean {', '.join(map(repr, close))}?)" if close else ""
+                raise KeyError(f"FmuBlock {name!r}: start value for unknown variable {n!r}{hint} "
+                               f"(FMU {self.path})")
         self.input_start = []
         for n in self.inputs:
             v = self.start_values.get(n, _parse(self.variables[n].start, self.variables[n].type))
@@ -294,6 +333,10 @@ class FmuBlock(Block):
         self._failed = False
         self._fast = None
         self._env_id = 0
+        self._proxy = None  # isolation.WorkerProxy with isolate=True
+        self._external_unzipdir: str | None = None  # set in a worker: extracted by the parent
+        self._track = None  # set in a worker: wraps FMI calls to mark the one in progress
+        self._dt = None
 
     # ---- descriptions -------------------------------------------------------------------
     def _names_of(self, causalities):
@@ -338,16 +381,31 @@ class FmuBlock(Block):
             raise self._error(function, e.status) from None
 
     # ---- life cycle -----------------------------------------------------------------------
-    def _load(self):
-        from fmpy import extract
-
-        self._unzipdir = tempfile.mkdtemp(prefix=f"cosim_{self.name}_")
+    def _extract(self) -> str:
+        """Check the archive and the binary for this platform, extract into a new
+        temporary folder (owned by this block, removed by ``finish``); returns it."""
         try:
-            extract(self.path, self._unzipdir)
-        except (zipfile.BadZipFile, OSError) as e:
+            infos = archive.check_archive(self.path, self.limits)
+            archive.check_binary(self.path, self.fmi_version, self.model_identifier,
+                                 [zi.filename for zi in infos])
+        except archive.FmuArchiveError as e:
+            raise archive.FmuArchiveError(f"FmuBlock {self.name!r}: {e}", path=e.path,
+                                          entry=e.entry) from None
+        self._unzipdir = tempfile.mkdtemp(prefix=f"cosim_{self.name}_")
+        _LIVE_DIRS.add(self._unzipdir)
+        try:
+            archive.safe_extract(self.path, self._unzipdir, self.limits)
+        except archive.FmuArchiveError as e:
+            raise archive.FmuArchiveError(f"FmuBlock {self.name!r}: {e}", path=e.path,
+                                          entry=e.entry) from None
+        except OSError as e:
             raise ValueError(f"FmuBlock {self.name!r}: cannot extract {self.path}: {e}") from e
+        return self._unzipdir
+
+    def _load(self):
+        unzipdir = self._external_unzipdir or self._extract()
         md = self.model_description
-        kw = dict(guid=md.guid, unzipDirectory=self._unzipdir, modelIdentifier=self.model_identifier,
+        kw = dict(guid=md.guid, unzipDirectory=unzipdir, modelIdentifier=self.model_identifier,
                   instanceName=self.name)
         if self.fmi_version == 2:
             from fmpy.fmi2 import FMU2Model, FMU2Slave
@@ -355,14 +413,22 @@ class FmuBlock(Block):
         else:
             from fmpy.fmi3 import FMU3Model, FMU3Slave
             cls = FMU3Slave if self.interface == "cs" else FMU3Model
-        self._fmu = cls(**kw)
+        try:
+            self._fmu = cls(**kw)
+        except Exception as e:  # noqa: BLE001 - fmpy: missing functions, dlopen errors
+            raise ValueError(f"FmuBlock {self.name!r}: cannot load the FMU's shared library "
+                             f"from {self.path}: {e}") from None
+        if self._track is not None:
+            self._track(self._fmu)
 
     def start(self, t0: float, u: Sequence[float]) -> Sequence[float]:
         """Load, instantiate, set start values and inputs ``u``, initialize at t0 [s];
         return the outputs at t0."""
-        if self._fmu is not None:
+        if self._fmu is not None or self._proxy is not None:
             raise RuntimeError(f"FmuBlock {self.name!r} was already started")
         self.time = float(t0)
+        if self.isolate:
+            return self._start_isolated(t0, u)
         self._load()
         f = self._fmu
         if self.fmi_version == 2:
@@ -402,6 +468,19 @@ class FmuBlock(Block):
             self._me_init()
         return tuple(self._get_reals(self._vro)) if self.outputs else ()
 
+    def _start_isolated(self, t0, u):
+        from .isolation import WorkerProxy
+
+        unzipdir = self._extract()
+        self._proxy = WorkerProxy(self, unzipdir, self.timeout)
+        spec = dict(self._init_kwargs, name=self.name, path=self.path, unzipdir=unzipdir,
+                    log_level=log.getEffectiveLevel())
+        self._proxy.init(spec)
+        y = self._proxy.call("start", float(t0), [float(x) for x in u], dict(self.start_values),
+                             self._dt, time=float(t0))
+        self._running = True
+        return tuple(y)
+
     def _instantiate_error(self, e):
         fn = ("fmi2Instantiate" if self.fmi_version == 2 else
               "fmi3InstantiateCoSimulation" if self.interface == "cs" else "fmi3InstantiateModelExchange")
@@ -411,6 +490,10 @@ class FmuBlock(Block):
     def step(self, t: float, dt: float, u: Sequence[float]) -> Sequence[float]:
         """Set inputs ``u`` (held over the step), advance from t to t + dt [s], return the
         outputs at t + dt (slow path; the master uses the bound fast path)."""
+        if self._proxy is not None:
+            y = self._proxy.call("step", float(t), float(dt), [float(x) for x in u], time=float(t))
+            self.time = t + dt
+            return y
         if self.inputs:
             self._set_reals(self._vri, [float(x) for x in u], "input")
         self._advance(t, dt)
@@ -418,13 +501,20 @@ class FmuBlock(Block):
 
     def outputs_now(self) -> tuple[float, ...]:
         """Current values of the output ports (after setting inputs: with feedthrough)."""
+        if self._proxy is not None:
+            return self._proxy.call("outputs_now")
         return tuple(self._get_reals(self._vro)) if self.outputs else ()
 
     def finish(self) -> None:
         """Terminate and free the FMU, unload its library, remove the extracted files.
         Safe to call more than once and after errors."""
         f, self._fmu = self._fmu, None
+        proxy, self._proxy = self._proxy, None
         try:
+            if proxy is not None:
+                t_now = self._fast.V[0] if self._fast is not None else self.time
+                proxy.finish(t_now)
+                self._terminated = True
             if f is not None and getattr(f, "component", None):
                 if self._running and not self._terminated and not self._failed:
                     try:
@@ -446,13 +536,14 @@ class FmuBlock(Block):
             self._raw = None
             if self._unzipdir is not None:
                 shutil.rmtree(self._unzipdir, ignore_errors=True)
+                _LIVE_DIRS.discard(self._unzipdir)
                 self._unzipdir = None
             if self._env_id:
                 _FMI2_BLOCKS.pop(self._env_id, None)
 
     def __del__(self):
         try:
-            if self._fmu is not None or self._unzipdir is not None:
+            if self._fmu is not None or self._unzipdir is not None or self._proxy is not None:
                 self.finish()
         except Exception:  # noqa: BLE001 - never raise from __del__
             pass
@@ -474,6 +565,12 @@ class FmuBlock(Block):
         """Set FMU variable ``name`` (any type) now, e.g. a tunable parameter or an input."""
         v = self._var(name)
         f = self._fmu
+        if self._proxy is not None:
+            t = self._fast.V[0] if self._fast is not None else self.time
+            self._proxy.call("set", name, value, time=t)
+            if name in self.inputs and self._fast is not None:
+                self._fast.V[self._fast.in_off + self.inputs.index(name)] = float(value)
+            return
         if f is None:
             self.start_values[name] = value
             if name in self.inputs:
@@ -512,6 +609,9 @@ class FmuBlock(Block):
         """Current value of FMU variable ``name`` (any type)."""
         v = self._var(name)
         f = self._fmu
+        if self._proxy is not None:
+            t = self._fast.V[0] if self._fast is not None else self.time
+            return self._proxy.call("get", name, time=t)
         if f is None:
             raise RuntimeError(f"FmuBlock {self.name!r} is not running")
         t = v.type
@@ -558,6 +658,8 @@ class FmuBlock(Block):
                        "fmi2NewDiscreteStates" if v == 2 else "fmi3UpdateDiscreteStates"])
         for n in names:
             r[n] = fn(n)
+        if self._track is not None and self.interface == "me":
+            self._track(r)  # the worker marks each ME call (CS marks set/doStep/get inline)
         VR = c_uint if v == 2 else c_uint32
         self._vri = (VR * max(1, len(self.inputs)))(*[self.variables[n].vr for n in self.inputs])
         self._vro = (VR * max(1, len(self.outputs)))(*[self.variables[n].vr for n in self.outputs])
@@ -627,6 +729,8 @@ class FmuBlock(Block):
         failing call raises FmuError from ``{prefix}chk``.
         """
         p = prefix
+        if self._proxy is not None:
+            return self._fast_ops_isolated(V, in_off, out_off, p)
         base = addressof(V)
         ns: dict[str, Any] = {}
         self._fast = _Fast(V, in_off, out_off)
@@ -669,10 +773,23 @@ class FmuBlock(Block):
             adv_lines = [f"{p}adv(t)"]
         return ns, set_lines, adv_lines, get_lines
 
+    def _fast_ops_isolated(self, V, in_off, out_off, p):
+        """The isolated block in the master's loop: one round trip to the worker per
+        phase (set+advance+get for a state block; set+get and advance with direct
+        feedthrough)."""
+        self._fast = _Fast(V, in_off, out_off)
+        ns, step, setget, adv = self._proxy.fast_lines(V, in_off, out_off, p)
+        if self.direct_feedthrough:
+            return ns, setget, adv, []
+        return ns, [], step, []
+
     def set_period(self, dt: float) -> None:
         """Communication step size [s] used by the fast path (set by the master)."""
-        self._h_c.value = float(dt)
         self._dt = float(dt)
+        if self._proxy is not None:
+            self._proxy.call("set_period", float(dt))
+            return
+        self._h_c.value = float(dt)
 
     def _fast_fail(self, st, which):
         t = self._fast.V[0] if self._fast is not None else self.time
@@ -1004,6 +1121,18 @@ class FmuBlock(Block):
         else:
             self.n_step_events += 1
         log.debug("%s: %s event at t = %.12g s", self.name, kind, t)
+
+
+# extraction folders of running blocks, removed at interpreter exit if a block was never
+# finished (e.g. a script that did not close its System)
+_LIVE_DIRS: set[str] = set()
+
+
+@atexit.register
+def _remove_live_dirs():
+    for d in list(_LIVE_DIRS):
+        shutil.rmtree(d, ignore_errors=True)
+    _LIVE_DIRS.clear()
 
 
 class _Fast:

@@ -69,7 +69,22 @@ or callables ``fn(t, signals) -> bool``; the result says which fired and when.
 Errors. A failing FMU call raises :class:`FmuError` (block, FMI function, status,
 time, FMU message); an exception in a Python block becomes :class:`CosimError` naming
 the block. ``error.result`` holds what was recorded up to the failing tick, and the
-output file, if requested, is written before raising. Blocks are always finished.
+output file, if requested, is written before raising. Blocks are always finished (also
+on KeyboardInterrupt).
+
+Non-finite signals. A NaN or an infinity in any signal stops the run with
+:class:`NonFiniteError` naming the block, the port (output, or an input set by an
+event or a connection mapping) and the time of the first tick where it appears; the
+result holds the rows up to and including that tick. The check costs nothing per tick:
+the recorder's row chunk is scanned with numpy after each chunk of ticks (so the run may
+have gone on some ticks before it stops; those rows are dropped). When a later error
+(an FMU rejecting the NaN input, a Python block raising on it) comes first, the NaN is
+still reported as the cause if it appeared at an earlier tick; at the same tick the
+original error is kept and the NaN is added to its message. Only recorded ticks are
+scanned: with decimation (``record(every=N)``) a value that is non-finite only between
+recorded ticks is not seen. ``System(..., check_finite=False)`` turns the check off;
+a block may list ports whose non-finite values are intended in ``allow_nonfinite``
+(a collection of port names, or True for all).
 
 Speed. The tick loop is generated Python source compiled once per run: all signal
 values live in one ctypes double array, per-block index lists are unrolled into the
@@ -95,7 +110,7 @@ from .recorder import Observer, Progress, Recorder, SignalView, write_csv
 
 __all__ = [
     "System", "Result", "Event", "StopCondition", "StopInfo", "FiredEvent",
-    "CosimError", "FmuError", "AlgebraicLoopError", "FmuTerminate",
+    "CosimError", "FmuError", "AlgebraicLoopError", "FmuTerminate", "NonFiniteError",
 ]
 
 
@@ -118,6 +133,19 @@ class CosimError(RuntimeError):
 
 class FmuError(CosimError):
     """An FMI function returned Discard, Error or Fatal (or could not be called)."""
+
+
+class NonFiniteError(CosimError):
+    """A signal became NaN or infinite. ``block``, ``variable`` (the port), ``kind``
+    ("output" or "input"), ``value`` and ``time`` [s] name the first one (in the order
+    the master computes a tick); ``function`` is "output" or "input"."""
+
+    def __init__(self, message, *, block, variable, kind, value, time, result=None):
+        super().__init__(message, block=block, function=kind, status="non-finite", time=time,
+                         result=result)
+        self.variable = variable
+        self.kind = kind
+        self.value = value
 
 
 class AlgebraicLoopError(CosimError, ValueError):
@@ -306,10 +334,12 @@ class System:
     """A co-simulation: blocks, connections, events, stop conditions, recorder.
 
     ``step``: base step h [s]; ``start_time``: t0 [s]; ``method``: "gauss-seidel"
-    (default) or "jacobi" (see the module docstring for the exact semantics).
+    (default) or "jacobi" (see the module docstring for the exact semantics);
+    ``check_finite``: stop with :class:`NonFiniteError` when a signal becomes NaN/Inf.
     """
 
-    def __init__(self, step: float, *, start_time: float = 0.0, method: str = "gauss-seidel"):
+    def __init__(self, step: float, *, start_time: float = 0.0, method: str = "gauss-seidel",
+                 check_finite: bool = True):
         if not (step > 0 and math.isfinite(step)):
             raise ValueError(f"the base step must be positive and finite, got {step!r}")
         m = method.lower().replace("_", "-")
@@ -333,6 +363,8 @@ class System:
         self._pending_b = False  # step 6 of tick self._k - 1 still to run
         self._fired: list[FiredEvent] = []
         self._line_info: dict[str, dict[int, tuple[int, str]]] = {}
+        self.check_finite = bool(check_finite)
+        self._scan_r = 0  # rows of the recorder's row buffer scanned for non-finite values
 
     # ---- building ------------------------------------------------------------------------------
     def add(self, block: Block, *, period: float | None = None) -> Block:
@@ -522,7 +554,96 @@ class System:
                 if (not sb.is_ft and not db.is_ft and sb.idx in pos and db.idx in pos
                         and pos[sb.idx] < pos[db.idx] and sb.p == db.p):
                     self._lookahead.add(ci)
+        self._build_finite_check()
         self._built = True
+
+    def _build_finite_check(self):
+        """Slots to scan for non-finite values, in the order a tick computes them: state
+        block outputs (phase B order), each feedthrough block's inputs then outputs
+        (topological order), the state blocks' inputs; ports a block lists in
+        ``allow_nonfinite`` are left out."""
+        order: list[int] = []
+        info: dict[int, tuple[str, str, str]] = {}
+
+        def allowed(b):
+            a = getattr(b.block, "allow_nonfinite", ())
+            return set(b.inputs) | set(b.outputs) if a is True else set(a or ())
+
+        def add(b, ports, slot0, kind):
+            ok = allowed(b)
+            for j, port in enumerate(ports):
+                if port not in ok:
+                    order.append(slot0 + j)
+                    info[slot0 + j] = (b.name, port, kind)
+
+        for b in self._order_b:  # outputs at t_k of the state blocks' previous step
+            if not b.is_ft:
+                add(b, b.outputs, b.out0, "output")
+        for b in self._order_a:  # feedthrough blocks: gather inputs, then step
+            add(b, b.inputs, b.in0, "input")
+            add(b, b.outputs, b.out0, "output")
+        for b in self._bl:  # inputs of the state blocks, gathered last
+            if not b.is_ft:
+                add(b, b.inputs, b.in0, "input")
+        self._nf_order = order
+        self._nf_info = info
+        n_all = self._n_main - 1
+        self._nf_cols = None if len(order) == n_all else np.array(sorted(order), dtype=np.intp)
+
+    def _find_nonfinite(self, r0: int, r1: int):
+        """First non-finite value in rows [r0, r1) of the row buffer:
+        (row, slot, value) or None."""
+        if r1 <= r0 or not self._nf_order:
+            return None
+        raw = self.recorder.raw
+        blk = raw[r0:r1] if self._nf_cols is None else raw[r0:r1, self._nf_cols]
+        fin = np.isfinite(blk)
+        if fin.all():
+            return None
+        row = r0 + int(np.flatnonzero(~fin.all(axis=1))[0])
+        vals = raw[row]
+        for slot in self._nf_order:
+            x = vals[slot]
+            if not math.isfinite(x):
+                return row, slot, float(x)
+        return None  # pragma: no cover - the time column is always finite
+
+    def _nonfinite_error(self, row: int, slot: int, value: float) -> NonFiniteError:
+        bname, port, kind = self._nf_info[slot]
+        t = float(self.recorder.raw[row, 0])
+        what = "NaN" if value != value else ("+Inf" if value > 0 else "-Inf")
+        text = f"block {bname!r}: {kind} {port!r} is {what} at t = {t:.9g} s"
+        if kind == "input":
+            b = next(x for x in self._bl if x.name == bname)
+            c = self._driven.get((b.idx, port))
+            if c is not None:
+                text += (f" (from the connection {c.src} -> {c.dst}; {c.src} = "
+                         f"{float(self.recorder.raw[row, c.src_slot])!r})")
+            else:
+                text += " (set by an event or a start value)"
+        text += "; a non-finite signal stops the run"
+        return NonFiniteError(text, block=bname, variable=port, kind=kind, value=value, time=t)
+
+    def _scan(self) -> None:
+        """Scan the rows recorded since the last scan; raise NonFiniteError (with the row
+        count cut after the offending row) when a value is NaN/Inf."""
+        rec = self.recorder
+        r0 = self._scan_r if self._scan_r <= rec.rows else 0
+        self._scan_r = rec.rows
+        if not self.check_finite:
+            return
+        hit = self._find_nonfinite(r0, rec.rows)
+        if hit is not None:
+            raise self._stop_nonfinite(*hit)
+
+    def _stop_nonfinite(self, row, slot, value) -> NonFiniteError:
+        err = self._nonfinite_error(row, slot, value)
+        self.recorder.rows = row + 1
+        self._scan_r = row + 1
+        # events fired after the offending tick belong to ticks whose rows are dropped
+        keep = [f for f in self._fired if f.time <= err.time]
+        self._fired[:] = keep
+        return err
 
     @staticmethod
     def _split(ref: str, byname):
@@ -1075,13 +1196,19 @@ class System:
                 prog = Progress(self.t0 + self._k * self.h, self.t0 + K * self.h, force=bool(progress))
             stop_info = self._drive(K, stops, prog)
         except FmuTerminate as e:
-            self._wrap_exception(e)  # fixes the recorded row count
-            t_tick = self.V[0]
-            stop_info = StopInfo(f"{e.block}.terminateSimulation", t_tick,
-                                 int(round((t_tick - self.t0) / self.h)))
-            finish = True
+            out = self._wrap_exception(e)  # fixes the recorded row count
+            if isinstance(out, NonFiniteError):
+                error = out
+            else:
+                t_tick = self.V[0]
+                stop_info = StopInfo(f"{e.block}.terminateSimulation", t_tick,
+                                     int(round((t_tick - self.t0) / self.h)))
+                finish = True
         except Exception as e:  # FMU errors, and Python blocks raising in the loop
             error = self._wrap_exception(e)
+        except BaseException:  # KeyboardInterrupt, SystemExit: finish the blocks first
+            self.close()
+            raise
         finally:
             if prog is not None:
                 prog.close()
@@ -1125,6 +1252,7 @@ class System:
             self._phase = ("b", k, rec.rows)
             stepb(k)
             self._pending_b = False
+        self._scan_r = min(self._scan_r, rec.rows)
         k = self._k
         while k < K:
             # a chunk of full ticks: up to the next event, bounded so that the recorder's
@@ -1137,14 +1265,16 @@ class System:
             free = cap - rec.rows
             if free <= 0:
                 rec.flush()
+                self._scan_r = 0
                 free = cap
             kb = min(kb, k + min(free * dec, 65536))
             self._phase = ("loop", k, rec.rows)
             ks, j, r = loop(k, kb, rec.rows)
             rec.rows = r
+            if ks >= 0 and ks % dec != 0:
+                rec.append_row(Vn)
+            self._scan()
             if ks >= 0:
-                if ks % dec != 0:
-                    rec.append_row(Vn)
                 self._k = ks + 1
                 self._pending_b = True
                 sc = stops[j]
@@ -1158,9 +1288,11 @@ class System:
             self._apply_events(K)
             if rec.rows >= cap:
                 rec.flush()
+                self._scan_r = 0
             self._phase = ("final", K, rec.rows)
             ks, j, r = final(K, rec.rows)
             rec.rows = r
+            self._scan()
             self._k = K + 1
             self._pending_b = True
             if ks >= 0:
@@ -1171,6 +1303,8 @@ class System:
     def _wrap_exception(self, e: BaseException) -> CosimError:
         """Turn an exception from the generated loop into a CosimError naming the block,
         and fix the recorder's row count to the rows completed before it."""
+        if isinstance(e, NonFiniteError):
+            return e  # raised by _scan, rows already cut
         tb = e.__traceback__
         where = None
         while tb is not None:
@@ -1201,13 +1335,40 @@ class System:
             rec.rows = r0 + (1 if phase in ("post", "obs", "stop") else 0)
         else:
             rec.rows = r0
-        if isinstance(e, CosimError):
-            return e
-        what = "step" if bname not in ("observer", "stop condition") else "call"
-        err = CosimError(f"block {bname!r}: {what} raised {type(e).__name__}: {e} at t = {t:.9g} s"
-                         if bname else f"{type(e).__name__}: {e} at t = {t:.9g} s",
-                         block=bname, function=what, time=t)
-        err.__cause__ = e
+        if isinstance(e, (CosimError, FmuTerminate)):
+            err = e
+        else:
+            what = "step" if bname not in ("observer", "stop condition") else "call"
+            err = CosimError(f"block {bname!r}: {what} raised {type(e).__name__}: {e} at t = {t:.9g} s"
+                             if bname else f"{type(e).__name__}: {e} at t = {t:.9g} s",
+                             block=bname, function=what, time=t)
+            err.__cause__ = e
+        return self._nonfinite_before(err, k_err)
+
+    def _nonfinite_before(self, err, k_err: int):
+        """A NaN/Inf in the rows not scanned yet is the root cause of a later failure:
+        report it instead (a NaN at the failing tick itself is added to the message)."""
+        if not self.check_finite:
+            return err
+        rec = self.recorder
+        r0 = self._scan_r if self._scan_r <= rec.rows else 0
+        hit = self._find_nonfinite(r0, rec.rows)
+        if hit is None:
+            return err
+        row, slot, value = hit
+        t_nf = float(rec.raw[row, 0])
+        k_nf = int(round((t_nf - self.t0) / self.h))
+        if isinstance(err, FmuTerminate) or k_nf < k_err:
+            nf = self._stop_nonfinite(row, slot, value)
+            if not isinstance(err, FmuTerminate):
+                when = f" to t = {err.time:.9g} s" if err.time is not None else ""
+                nf.args = (f"{nf.args[0]} (the run went on{when}, where: {err})",)
+                nf.__cause__ = err
+            return nf
+        note = self._nonfinite_error(row, slot, value)
+        if isinstance(err, CosimError) and err.args:
+            err.args = (f"{err.args[0]} [the tick also has a non-finite signal: {note.args[0]}]",)
+        err.nonfinite = note
         return err
 
     def close(self) -> None:
@@ -1215,6 +1376,7 @@ class System:
         if self._closed:
             return
         self._closed = True
+        self._fns = {}  # the generated loop holds views of blocks' buffers (shared memory)
         errors = []
         for b in self.blocks.values():
             try:

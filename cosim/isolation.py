@@ -1,0 +1,884 @@
+"""An FMU in a worker process: ``FmuBlock(..., isolate=True)``.
+
+A foreign FMU is native code of unknown quality: a NULL dereference, an ``abort()`` or
+an endless loop in ``doStep`` would take the master (and everything it recorded) down
+with it. With ``isolate=True`` the block runs the FMU in a separate Python process (the
+*worker*), which loads it with the ordinary in-process :class:`~cosim.fmu.FmuBlock`
+machinery; the master keeps a proxy. When the worker dies or hangs, the proxy raises
+:class:`~cosim.master.FmuError` naming the block, the FMI function in progress and the
+simulation time (``status`` is e.g. ``"crashed (SIGSEGV)"`` or ``"timeout"``), and the
+master returns what it recorded (``error.result``, and the output file if requested).
+
+Protocol
+========
+
+* The parent extracts the FMU (safely, :mod:`cosim.archive`) into its own temporary
+  folder and removes it in ``finish()`` whatever happened to the worker.
+* The worker is ``python -c ...`` started with ``subprocess`` (no fork of the master),
+  with core dumps disabled and, on Linux, killed if the parent dies
+  (``PR_SET_PDEATHSIG``). Ctrl-C is left to the parent.
+* Per step no Python object crosses the process boundary: the time, the inputs and
+  the outputs live in a shared memory block (an ``os.memfd_create`` file, a deleted
+  temporary file elsewhere, mapped by both with libc ``mmap``) that the worker uses as
+  its own signal vector; the parent copies its input slots in and the outputs out with
+  one ``memmove`` each. The round trip is inlined into the master's generated loop.
+* Synchronisation: a command word (sequence number and command code) and an
+  acknowledgement, each in a cache line of its own (:class:`_Shared`). Each side spins
+  for up to ~50 us (adaptive: less when spinning keeps failing, e.g. on a busy
+  machine), then sleeps on a pipe after setting a "sleeping" flag (the other side
+  then writes one wake-up byte). A wake-up lost to a memory-ordering race costs one
+  1 ms poll slice of the parent (which then writes the byte again), never a deadlock.
+* Hangs: the parent's wait is bounded by ``timeout`` seconds (checked only once it has
+  stopped spinning, so the hot path reads no clock); then it kills the worker.
+  Crashes: the worker's end of the wake-up pipe closes; ``waitpid`` gives the signal.
+  Which FMI function was running: the worker stores a phase code (set, doStep, get,
+  or the name of any other FMI call) in the shared block before each call.
+* Everything else (start, events that set variables, ``get``, finish with the
+  worker's counters) are pickled messages over a second pair of pipes.
+* The worker's log records (the FMU's messages) come back over its stderr and are
+  logged by the parent under ``cosim.fmu``; any other stderr output of the FMU is
+  logged as a warning and its last lines go into crash reports.
+"""
+from __future__ import annotations
+
+import ctypes
+import logging
+import math
+import mmap
+import os
+import pickle
+import select
+import signal
+import struct
+import subprocess
+import sys
+import tempfile
+import threading
+import time as _time
+import weakref
+from collections import deque
+from typing import Any
+
+log = logging.getLogger("cosim.fmu")
+
+_NAME_LEN = 64  # bytes: name of the FMI function in progress (slow path)
+
+CMD_STEP, CMD_SETGET, CMD_ADV, CMD_SLOW = 1, 2, 3, 9
+ST_OK, ST_ERROR, ST_TERMINATE = 0, 1, 2
+PH_IDLE, PH_SET, PH_DO, PH_GET, PH_NAMED = 0, 1, 2, 3, 4
+
+_LOG_MARK = "\x1e"
+_HDR = struct.Struct("<Q")
+
+
+def _spin_iterations(spin_us: float) -> int:
+    """Iterations of the spin loop that take about ``spin_us`` microseconds."""
+    if spin_us <= 0:
+        return 0
+    a = (ctypes.c_int64 * 2)()
+    n = 20000
+    t0 = _time.perf_counter()
+    k = n
+    while a[1] != 1 and k:
+        k -= 1
+    dt = (_time.perf_counter() - t0) / n
+    return max(1, int(spin_us * 1e-6 / max(dt, 1e-9)))
+
+
+def _fn_names(version: int):
+    return {PH_SET: "fmi2SetReal" if version == 2 else "fmi3SetFloat64",
+            PH_DO: "fmi2DoStep" if version == 2 else "fmi3DoStep",
+            PH_GET: "fmi2GetReal" if version == 2 else "fmi3GetFloat64"}
+
+
+def _signal_name(sig: int) -> str:
+    try:
+        name = signal.Signals(sig).name
+    except ValueError:
+        return f"signal {sig}"
+    what = {"SIGSEGV": "segmentation fault", "SIGABRT": "abort", "SIGBUS": "bus error",
+            "SIGFPE": "floating-point exception", "SIGILL": "illegal instruction",
+            "SIGKILL": "killed"}.get(name)
+    return f"{name} ({what})" if what else name
+
+
+_LIBC = None
+
+
+def _libc():
+    global _LIBC
+    if _LIBC is None:
+        lib = ctypes.CDLL(None, use_errno=True)
+        lib.mmap.restype = ctypes.c_void_p
+        lib.mmap.argtypes = [ctypes.c_void_p, ctypes.c_size_t, ctypes.c_int, ctypes.c_int,
+                             ctypes.c_int, ctypes.c_long]
+        lib.munmap.restype = ctypes.c_int
+        lib.munmap.argtypes = [ctypes.c_void_p, ctypes.c_size_t]
+        _LIBC = lib
+    return _LIBC
+
+
+def _munmap(addr: int, size: int) -> None:
+    _libc().munmap(addr, size)
+
+
+def _map_shared(fd: int, size: int):
+    """A ctypes byte array over a MAP_SHARED mapping of ``fd`` (libc mmap: unlike
+    Python's mmap object it keeps no duplicate of the descriptor, so closing ``fd``
+    releases it). Views made with ``from_buffer`` keep the array alive; the mapping is
+    removed when the array and all views are gone."""
+    lib = _libc()
+    addr = lib.mmap(None, size, mmap.PROT_READ | mmap.PROT_WRITE, mmap.MAP_SHARED, fd, 0)
+    if addr in (None, ctypes.c_void_p(-1).value):
+        e = ctypes.get_errno()
+        raise OSError(e, f"mmap of the shared block failed: {os.strerror(e)}")
+    mem_type = type("SharedBlock", (ctypes.c_char * size,), {})
+    base = mem_type.from_address(addr)
+    weakref.finalize(base, _munmap, addr, size)
+    return base
+
+
+def _line(nbytes: int) -> int:
+    return (nbytes + 63) // 64 * 64
+
+
+class _Shared:
+    """The shared memory block, in three cache-line-aligned regions so that each side
+    writes its own lines (a line written by one process and polled by the other costs
+    one transfer per step, not one per store):
+
+    * A, written by the parent: int64 ``seq`` (command number), ``code``, ``psleep``
+      (the parent sleeps on its pipe), then double ``t`` and the inputs;
+    * B, written by the worker: int64 ``ack`` (last command done), ``status``,
+      ``csleep`` (the worker sleeps on its pipe), then the outputs;
+    * C, written by the worker, read by the parent only after a crash: int64 ``phase``
+      (FMI function in progress) and the function's name.
+
+    ``C`` and ``D`` are int64 and double views of the whole block; the ``i_*``/``d_*``
+    attributes are the indices of the fields in them.
+    """
+
+    def __init__(self, ni: int, no: int, folder: str | None = None, fd: int | None = None):
+        self.layout(ni, no)
+        if fd is None:
+            if hasattr(os, "memfd_create"):
+                fd = os.memfd_create("cosim-fmu-worker", 0)
+            else:  # pragma: no cover - non-Linux: a file in the block's own temporary folder
+                fd, name = tempfile.mkstemp(dir=folder, prefix="shm_")
+                os.unlink(name)
+            os.ftruncate(fd, self.size)
+        self.fd = fd
+        base = _map_shared(fd, self.size)
+        self.C = (ctypes.c_int64 * (self.size // 8)).from_buffer(base, 0)
+        self.D = (ctypes.c_double * (self.size // 8)).from_buffer(base, 0)
+        self.name_area = (ctypes.c_char * _NAME_LEN).from_buffer(base, 8 * self.i_phase + 8)
+        self.base = base
+
+    def layout(self, ni: int, no: int):
+        # A1 (parent writes, the worker polls): the command word (seq << 4 | code: one
+        # store posts both), psleep. A2 (parent writes, the worker reads after A1): t,
+        # inputs. B1 (worker writes, the parent polls): ack (the command word done),
+        # status, csleep. B2 (worker writes, the parent reads after B1): outputs. C: phase.
+        # Polled words get lines of their own: the other side's stores to neighbouring
+        # data would otherwise bounce the line during the spin.
+        self.i_seq, self.i_psleep = 0, 1
+        self.d_time, self.d_in = 8, 9
+        b1 = _line(8 * (self.d_in + ni))
+        self.i_ack, self.i_status, self.i_csleep = b1 // 8, b1 // 8 + 1, b1 // 8 + 2
+        self.d_out = b1 // 8 + 8
+        c = _line(8 * (self.d_out + no))
+        self.i_phase = c // 8
+        end = c + 8 + _NAME_LEN
+        self.size = (end + mmap.PAGESIZE - 1) // mmap.PAGESIZE * mmap.PAGESIZE
+
+    def close_fd(self):
+        """Our descriptor of the memory file (the mapping keeps its own)."""
+        if self.fd is not None:
+            try:
+                os.close(self.fd)
+            except OSError:
+                pass
+            self.fd = None
+
+    def close(self):
+        """Release our references; the memory is unmapped when the last view is gone
+        (the generated loop of a System may still hold some)."""
+        for attr in ("C", "name_area", "D", "base"):
+            setattr(self, attr, None)
+        self.close_fd()
+
+
+def _send_msg(fd: int, obj) -> None:
+    data = pickle.dumps(obj, protocol=pickle.HIGHEST_PROTOCOL)
+    buf = memoryview(_HDR.pack(len(data)) + data)
+    while buf:
+        n = os.write(fd, buf)
+        buf = buf[n:]
+
+
+class WorkerDied(Exception):
+    """Internal: the worker is gone (crashed, killed after a timeout, or exited)."""
+
+
+class WorkerProxy:
+    """Parent side of an isolated FMU block (created by ``FmuBlock.start``).
+
+    ``timeout``: longest wall time [s] of one command (a step, a start, a set/get) before
+    the worker counts as hanging and is killed (None: wait forever); ``spin_us``: the
+    spin before sleeping on the pipe, each side (default 50 us, environment variable
+    ``COSIM_ISOLATION_SPIN_US``; 0 always sleeps: no busy waiting at all).
+    """
+
+    def __init__(self, block, unzipdir: str, timeout: float | None, spin_us: float | None = None):
+        if spin_us is None:
+            spin_us = float(os.environ.get("COSIM_ISOLATION_SPIN_US", "50"))
+        self.block = block
+        self.name = block.name
+        self.version = block.fmi_version
+        self.timeout = None if timeout is None else float(timeout)
+        self.ni, self.no = len(block.inputs), len(block.outputs)
+        self.spin_max = _spin_iterations(spin_us)
+        #: current spin budget (iterations), read by the generated round trip and adapted
+        #: by _wait_ack
+        self.spin_cell = [self.spin_max]
+        self._n_waits = 0
+        self._last_wait_seq = 0
+        self.fn_names = _fn_names(self.version)
+        self.stderr_tail: deque[str] = deque(maxlen=20)
+        self.dead: str | None = None  # description of how the worker ended
+        self.timed_out = False
+        self.returncode: int | None = None
+        self.shm = _Shared(self.ni, self.no, folder=unzipdir)  # zero-filled
+        # pipes: wake-ups both ways, messages both ways
+        self._fds: list[int] = []
+        wc_r, self.wake_c = self._pipe()
+        self.wake_p, wp_w = self._pipe()
+        mc_r, self.msg_c = self._pipe()
+        self.msg_p, mp_w = self._pipe()
+        child_fds = (wc_r, wp_w, mc_r, mp_w, self.shm.fd)
+        env = dict(os.environ)
+        pkg_root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+        env["PYTHONPATH"] = pkg_root + (os.pathsep + env["PYTHONPATH"] if env.get("PYTHONPATH") else "")
+        args = [sys.executable, "-c", "from cosim.isolation import _worker_main; _worker_main()",
+                *[str(fd) for fd in child_fds], str(self.ni), str(self.no)]
+        self.proc = subprocess.Popen(args, pass_fds=child_fds, stdin=subprocess.DEVNULL,
+                                     stderr=subprocess.PIPE, env=env, close_fds=True)
+        for fd in child_fds[:-1]:
+            os.close(fd)
+            self._fds.remove(fd)
+        self.shm.close_fd()  # the worker has its copy, the mapping its own
+        self._namespaces: list[dict] = []  # of the round-trip closures, cleared by finish
+        self._reader = threading.Thread(target=self._relay_stderr, name=f"cosim-worker-{self.name}",
+                                        daemon=True)
+        self._reader.start()
+        self._poll_wake = select.poll()
+        self._poll_wake.register(self.wake_p, select.POLLIN)
+        self._poll_msg = select.poll()
+        self._poll_msg.register(self.msg_p, select.POLLIN)
+        self._finished = False
+
+    def _pipe(self):
+        r, w = os.pipe()
+        self._fds += [r, w]
+        return r, w
+
+    # ---- stderr relay --------------------------------------------------------------------
+    def _relay_stderr(self):
+        stream = self.proc.stderr
+        try:
+            for raw in iter(stream.readline, b""):
+                line = raw.decode("utf-8", "replace").rstrip("\n")
+                if line.startswith(_LOG_MARK):
+                    try:
+                        level_s, msg = line[1:].split("\x1f", 1)
+                        log.log(int(level_s), "%s", msg.replace("\x1d", "\n"))
+                    except ValueError:
+                        log.warning("%s: worker: %s", self.name, line[1:])
+                    continue
+                if line:
+                    self.stderr_tail.append(line)
+                    log.warning("%s: FMU worker stderr: %s", self.name, line)
+        except (OSError, ValueError):
+            pass
+
+    # ---- waiting ------------------------------------------------------------------------
+    def _deadline(self):
+        return math.inf if self.timeout is None else _time.monotonic() + self.timeout
+
+    def _check_alive(self, deadline, function):
+        """Called while blocked: raise WorkerDied on a timeout or a dead worker."""
+        if self.proc.poll() is not None:
+            self._died(function)
+        if _time.monotonic() > deadline:
+            self.timed_out = True
+            self._kill()
+            self.dead = f"timeout: no return within {self.timeout:g} s (worker killed)"
+            raise WorkerDied(self.dead)
+
+    def _kill(self):
+        try:
+            self.proc.kill()
+        except OSError:
+            pass
+        try:
+            self.proc.wait(5.0)
+        except subprocess.TimeoutExpired:  # pragma: no cover
+            pass
+        self.returncode = self.proc.returncode
+
+    def _died(self, function):
+        try:
+            rc = self.proc.wait(5.0)
+        except subprocess.TimeoutExpired:  # pragma: no cover - pipes closed but still alive
+            self._kill()
+            rc = self.proc.returncode
+        self.returncode = rc
+        if rc is not None and rc < 0:
+            self.dead = f"crashed ({_signal_name(-rc).split(' ')[0]})"
+            self._how = f"died from {_signal_name(-rc)}"
+        else:
+            self.dead = f"exited (code {rc})"
+            self._how = f"exited with code {rc}"
+        raise WorkerDied(self.dead)
+
+    def _wait_ack(self, s: int, function_hint: str | None = None):
+        """Block until the worker acknowledges command ``s`` (after the spin phase)."""
+        # adaptive spinning: keep the full spin while waits are rare (the worker answered
+        # within the spin for the last 16 commands); halve it when they come often (the
+        # worker is slower than the spin, or not running: the machine is busy); at zero,
+        # probe the full spin again every 256 waits
+        self._n_waits += 1
+        sc = self.spin_cell
+        if s - self._last_wait_seq >= 16 << 4:  # 16 commands (command words step by 16)
+            sc[0] = self.spin_max
+        elif sc[0]:
+            sc[0] >>= 1
+        elif self._n_waits % 256 == 0:
+            sc[0] = self.spin_max
+        self._last_wait_seq = s
+        shm = self.shm
+        C, A, CS, PS = shm.C, shm.i_ack, shm.i_csleep, shm.i_psleep
+        C[PS] = 1
+        try:
+            if C[A] == s:
+                return
+            deadline = self._deadline()
+            slice_ms = 1
+            p = self._poll_wake
+            while C[A] != s:
+                events = p.poll(slice_ms)
+                if events:
+                    ev = events[0][1]
+                    if ev & select.POLLIN:
+                        data = os.read(self.wake_p, 4096)
+                        if not data and C[A] != s:
+                            self._died(function_hint)
+                    elif ev & (select.POLLHUP | select.POLLERR) and C[A] != s:
+                        self._died(function_hint)
+                    continue
+                if C[CS] and C[A] != s:
+                    os.write(self.wake_c, b"x")  # a wake-up lost to a memory-ordering race
+                slice_ms = min(slice_ms * 4, 100)
+                self._check_alive(deadline, function_hint)
+        finally:
+            C[PS] = 0
+
+    def _recv(self, function_hint=None):
+        """One message from the worker (slow path), bounded by the timeout."""
+        deadline = self._deadline()
+        p = self._poll_msg
+        buf = b""
+        need = _HDR.size
+        header = True
+        while True:
+            events = p.poll(100)
+            if not events:
+                self._check_alive(deadline, function_hint)
+                continue
+            chunk = os.read(self.msg_p, need - len(buf))
+            if not chunk:
+                self._died(function_hint)
+            buf += chunk
+            if len(buf) < need:
+                continue
+            if header:
+                need = _HDR.unpack(buf)[0]
+                buf = b""
+                header = False
+                continue
+            return pickle.loads(buf)
+
+    # ---- error reporting ------------------------------------------------------------------
+    def _function_in_progress(self) -> str:
+        shm = self.shm
+        if shm.C[shm.i_ack] == shm.C[shm.i_seq]:
+            return "no FMI call (between commands)"
+        ph = shm.C[shm.i_phase]
+        if ph in self.fn_names:
+            return self.fn_names[ph]
+        if ph == PH_NAMED:
+            return bytes(self.shm.name_area).split(b"\0", 1)[0].decode("ascii", "replace") or "an FMI call"
+        return getattr(self, "_current_cmd", None) or "the worker"
+
+    def death_error(self, t: float):
+        from .master import FmuError
+
+        fn = self._function_in_progress()
+        if self.proc.poll() is not None:
+            self._reader.join(1.0)  # the FMU's last stderr lines, for the report
+        if self.timed_out:
+            text = (f"block {self.name!r}: {fn} did not return within {self.timeout:g} s at "
+                    f"t = {t:.9g} s (the FMU hangs; its worker process was killed, the master "
+                    f"continues)")
+            status = "timeout"
+        else:
+            how = getattr(self, "_how", "ended")
+            text = (f"block {self.name!r}: the FMU's worker process {how} during {fn} at "
+                    f"t = {t:.9g} s (isolated FMU; the master continues)")
+            status = self.dead or "crashed"
+        tail = list(self.stderr_tail)[-5:]
+        msg = self.block.fmu_message
+        if tail:
+            text += "; FMU stderr: " + " | ".join(tail)
+        if msg:
+            text += f"; last FMU message: {msg}"
+        return FmuError(text, block=self.name, function=fn, status=status, time=t,
+                        fmu_message=msg or (tail[-1] if tail else None))
+
+    def _remote_error(self, payload):
+        from .master import FmuError, FmuTerminate
+
+        kind = payload.get("kind")
+        self._apply_stats(payload.get("stats"))
+        if kind == "FmuError":
+            return FmuError(payload["message"], block=payload["block"], function=payload["function"],
+                            status=payload["status"], time=payload["time"],
+                            fmu_message=payload["fmu_message"])
+        if kind == "FmuTerminate":
+            return FmuTerminate(payload["block"], payload["time"])
+        exc_type = {"KeyError": KeyError, "ValueError": ValueError, "TypeError": TypeError,
+                    "RuntimeError": RuntimeError, "FileNotFoundError": FileNotFoundError}.get(
+            payload.get("type"), RuntimeError)
+        e = exc_type(f"{payload['message']} (in the worker of block {self.name!r})")
+        e.worker_traceback = payload.get("traceback")
+        return e
+
+    def _apply_stats(self, stats):
+        if not stats:
+            return
+        b = self.block
+        for k, v in stats.items():
+            setattr(b, k, v)
+
+    # ---- commands ---------------------------------------------------------------------------
+    def call(self, op: str, *args, time: float | None = None):
+        """A slow-path command: returns the worker's result or raises its error."""
+        if self.dead is not None:
+            raise self.death_error(self.block.time if time is None else time)
+        shm = self.shm
+        t = self.block.time if time is None else time
+        if t is not None and not (isinstance(t, float) and math.isnan(t)):
+            shm.D[shm.d_time] = t
+        self._current_cmd = op
+        shm.C[shm.i_phase] = PH_IDLE
+        s = (shm.C[shm.i_seq] | 15) + 1 + CMD_SLOW  # next seq, code in the low 4 bits
+        try:
+            shm.C[shm.i_seq] = s
+            os.write(self.wake_c, b"x")
+            _send_msg(self.msg_c, (op, args))
+            reply = self._recv(op)
+        except BrokenPipeError:
+            try:
+                self._died(op)
+            except WorkerDied:
+                pass
+            raise self.death_error(t) from None
+        except WorkerDied:
+            raise self.death_error(t) from None
+        ok, value = reply
+        if ok:
+            return value
+        raise self._remote_error(value)
+
+    def init(self, spec: dict):
+        return self.call("init", spec)
+
+    def fast_lines(self, V, in_off: int, out_off: int, prefix: str):
+        """Code for the master's generated loop: (namespace, step lines, set+get lines,
+        advance lines). Inlined rather than called: the names become fast locals of the
+        loop function."""
+        shm = self.shm
+        ni, no = self.ni, self.no
+        p = prefix
+        base_v = ctypes.addressof(V)
+        base_d = ctypes.addressof(shm.D)
+        wait = self._wait_ack
+
+        def wait_dead(s):
+            try:
+                wait(s, None)
+            except WorkerDied:
+                self.shm.C[self.shm.i_status] = -1
+
+        ns = {p + "C": shm.C, p + "D": shm.D, p + "mm": ctypes.memmove, p + "wr": os.write,
+              p + "wk": self.wake_c, p + "spin": self.spin_cell, p + "wait": wait_dead,
+              p + "fail": self._fast_fail,
+              p + "vi": base_v + 8 * in_off, p + "di": base_d + 8 * shm.d_in, p + "ni": 8 * ni,
+              p + "do": base_d + 8 * shm.d_out, p + "vo": base_v + 8 * out_off, p + "no": 8 * no}
+        self._namespaces.append(ns)
+
+        def rt(code, copy_in, copy_out):
+            lines = [f"{p}mm({p}di, {p}vi, {p}ni)"] if copy_in else []
+            lines += [f"{p}D[{shm.d_time}] = V[0]",
+                      f"{p}s = ({p}C[{shm.i_seq}] | 15) + {1 + code}",  # seq + 1, code
+                      f"{p}C[{shm.i_seq}] = {p}s",
+                      f"if {p}C[{shm.i_csleep}]:",
+                      f"    {p}wr({p}wk, b'x')",
+                      f"{p}n = {p}spin[0]",
+                      f"while {p}C[{shm.i_ack}] != {p}s:",
+                      f"    {p}n -= 1",
+                      f"    if {p}n <= 0:",
+                      f"        {p}wait({p}s)",
+                      "        break",
+                      f"if {p}C[{shm.i_status}]:",
+                      f"    {p}fail()"]
+            if copy_out:
+                lines.append(f"{p}mm({p}vo, {p}do, {p}no)")
+            return lines
+
+        return (ns, rt(CMD_STEP, ni > 0, no > 0), rt(CMD_SETGET, ni > 0, no > 0),
+                rt(CMD_ADV, False, False))
+
+    def _fast_fail(self):
+        """After a fast command: the worker reported an error (message follows) or died."""
+        shm = self.shm
+        st = shm.C[shm.i_status]
+        t = shm.D[shm.d_time]
+        if st == -1:  # set by _wait_ack's caller when the worker died
+            raise self.death_error(t)
+        shm.C[shm.i_status] = ST_OK
+        try:
+            ok, payload = self._recv("step")
+        except WorkerDied:
+            raise self.death_error(t) from None
+        raise self._remote_error(payload)
+
+    # ---- end ------------------------------------------------------------------------------
+    def finish(self, t: float | None = None):
+        """Finish the FMU in the worker (collecting its counters), end the worker, release
+        pipes and shared memory. Never raises."""
+        if self._finished:
+            return
+        self._finished = True
+        self.block.n_worker_waits = self._n_waits  # diagnostics: commands the parent slept on
+        shm = self.shm
+        busy = shm.C[shm.i_ack] != shm.C[shm.i_seq]  # a command was interrupted (Ctrl-C)
+        try:
+            if busy and self.dead is None and self.proc.poll() is None:
+                self._kill()  # it may hang in the FMU: do not wait for it
+            elif self.dead is None and self.proc.poll() is None:
+                try:
+                    self._apply_stats(self.call("finish", time=t))
+                except Exception as e:  # noqa: BLE001 - keep cleaning up
+                    log.warning("%s: finish in the worker failed: %s", self.name, e)
+                try:
+                    self.proc.wait(5.0)
+                except subprocess.TimeoutExpired:
+                    self._kill()
+            elif self.proc.poll() is None:
+                self._kill()
+            else:
+                self.proc.wait()
+        finally:
+            for fd in self._fds:
+                try:
+                    os.close(fd)
+                except OSError:
+                    pass
+            self._fds = []
+            self._reader.join(2.0)
+            try:
+                self.proc.stderr.close()
+            except Exception:  # noqa: BLE001
+                pass
+            for ns in self._namespaces:  # drop the closures' views of the shared block
+                ns.clear()
+            self.shm.close()
+
+
+# =========================================================================================
+# worker
+# =========================================================================================
+class _LogToParent(logging.Handler):
+    def emit(self, record):
+        try:
+            msg = record.getMessage().replace("\n", "\x1d")
+            sys.stderr.write(f"{_LOG_MARK}{record.levelno}\x1f{msg}\n")
+            sys.stderr.flush()
+        except Exception:  # noqa: BLE001
+            pass
+
+
+def _prepare_process():
+    try:
+        import resource
+        resource.setrlimit(resource.RLIMIT_CORE, (0, 0))  # no core files from a crashing FMU
+    except (ImportError, ValueError, OSError):  # pragma: no cover
+        pass
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the parent's business
+    if sys.platform.startswith("linux"):
+        try:
+            libc = ctypes.CDLL(None)
+            libc.prctl(1, signal.SIGKILL, 0, 0, 0)  # PR_SET_PDEATHSIG
+        except (OSError, AttributeError):  # pragma: no cover
+            pass
+
+
+class _Worker:
+    def __init__(self, wake_c, wake_p, msg_c, msg_p, shm_fd, ni, no):
+        self.wake_c, self.wake_p, self.msg_c, self.msg_p = wake_c, wake_p, msg_c, msg_p
+        self.shm = shm = _Shared(ni, no, fd=shm_fd)
+        self.C, self.D, self.name_area = shm.C, shm.D, shm.name_area
+        self.block = None
+        self.fast = {}
+        self.parent = os.getppid()
+
+    # messages from the parent
+    def recv(self):
+        def read_exact(n):
+            buf = b""
+            while len(buf) < n:
+                chunk = os.read(self.msg_c, n - len(buf))
+                if not chunk:
+                    raise SystemExit(0)  # the parent is gone
+                buf += chunk
+            return buf
+        n = _HDR.unpack(read_exact(_HDR.size))[0]
+        return pickle.loads(read_exact(n))
+
+    def mark(self, name: str):
+        b = name.encode("ascii", "replace")[: _NAME_LEN - 1]
+        self.name_area.raw = b + b"\0" * (_NAME_LEN - len(b))
+        self.C[self.shm.i_phase] = PH_NAMED
+
+    def track(self, fmu_or_raw):
+        """Wrap fmpy's call dispatcher (or a dict of raw functions) to mark the FMI
+        function in progress."""
+        mark, C, PH = self.mark, self.C, self.shm.i_phase
+        if isinstance(fmu_or_raw, dict):
+            for name, fn in list(fmu_or_raw.items()):
+                def wrapped(*a, _fn=fn, _name=name):
+                    mark(_name)
+                    r = _fn(*a)
+                    C[PH] = PH_IDLE
+                    return r
+                fmu_or_raw[name] = wrapped
+            return
+        orig = fmu_or_raw._call
+
+        def call(fname, *args):
+            mark(fname)
+            r = orig(fname, *args)
+            C[PH] = PH_IDLE
+            return r
+        fmu_or_raw._call = call
+
+    def stats(self):
+        b = self.block
+        if b is None:
+            return {}
+        return {"n_state_events": b.n_state_events, "n_time_events": b.n_time_events,
+                "n_step_events": b.n_step_events, "event_times": list(b.event_times),
+                "n_rhs": b.n_rhs, "last_message": b.last_message,
+                "last_error_message": b.last_error_message, "messages": b.messages,
+                "n_worker_sleeps": getattr(self, "n_sleeps", 0)}
+
+    def error_payload(self, e):
+        from .master import FmuError, FmuTerminate
+        import traceback
+
+        if isinstance(e, FmuError):
+            return {"kind": "FmuError", "message": str(e), "block": e.block, "function": e.function,
+                    "status": e.status, "time": e.time, "fmu_message": e.fmu_message,
+                    "stats": self.stats()}
+        if isinstance(e, FmuTerminate):
+            return {"kind": "FmuTerminate", "block": e.block, "time": e.time, "stats": self.stats()}
+        return {"kind": "exception", "type": type(e).__name__, "message": str(e),
+                "traceback": traceback.format_exc(), "stats": self.stats()}
+
+    # slow commands
+    def op_init(self, spec):
+        from .fmu import FmuBlock
+
+        lvl = spec.pop("log_level")
+        logging.getLogger("cosim.fmu").setLevel(lvl)
+        unzipdir = spec.pop("unzipdir")
+        path = spec.pop("path")
+        name = spec.pop("name")
+        spec["isolate"] = False
+        blk = FmuBlock(name, path, **spec)
+        blk._external_unzipdir = unzipdir
+        blk._track = self.track
+        self.block = blk
+        return True
+
+    def op_start(self, t0, u, start_values, dt):
+        b = self.block
+        for n, v in start_values.items():
+            b.start_values[n] = v
+        y = b.start(t0, u)
+        self.build_fast()
+        if dt is not None:
+            b.set_period(dt)
+        return tuple(y)
+
+    def build_fast(self):
+        b = self.block
+        shm = self.shm
+        # the block's signal vector starts at the time slot (FmuBlock reads t from V[0])
+        k0 = shm.d_time
+        V = (ctypes.c_double * (shm.size // 8 - k0)).from_buffer(shm.base, 8 * k0)
+        tcell = ctypes.c_double.from_buffer(V, 0)
+        self._views = (V, tcell)
+        ns, set_l, adv_l, get_l = b._fast_ops(V, shm.d_in - k0, shm.d_out - k0, tcell, "w_")
+        ns.update(C=self.C, V=V)
+        ph = shm.i_phase
+        # the phase is stored before each call; no reset after the last one: the parent
+        # tells "between commands" from ack == seq
+        P = {"set": f"    C[{ph}] = {PH_SET}", "do": f"    C[{ph}] = {PH_DO}",
+             "get": f"    C[{ph}] = {PH_GET}"}
+
+        def fn(name, parts):
+            body = [ln for _, lines in parts for ln in lines]
+            src = [f"def {name}():"] + (["    t = V[0]"] if any("(t)" in ln for ln in body) else [])
+            for kind, lines in parts:
+                if lines:
+                    src.append(P[kind])
+                    src += ["    " + x for x in lines]
+            if len(src) == 1 or src[-1] == "    t = V[0]":
+                src.append("    pass")
+            g: dict[str, Any] = {}
+            exec(compile("\n".join(src) + "\n", f"<cosim-worker-{name}>", "exec"), ns, g)
+            return g[name]
+
+        self.fast = {CMD_STEP: fn("step", [("set", set_l), ("do", adv_l), ("get", get_l)]),
+                     CMD_SETGET: fn("setget", [("set", set_l), ("get", get_l)]),
+                     CMD_ADV: fn("adv", [("do", adv_l)])}
+
+    def op_set_period(self, dt):
+        self.block.set_period(dt)
+
+    def op_set(self, name, value):
+        self.block.set(name, value)
+
+    def op_get(self, name):
+        return self.block.get(name)
+
+    def op_outputs_now(self):
+        return self.block.outputs_now()
+
+    def op_step(self, t, dt, u):
+        return tuple(self.block.step(t, dt, u))
+
+    def op_finish(self):
+        b = self.block
+        if b is not None:
+            b.finish()
+        return self.stats()
+
+    # main loop
+    def run(self):
+        C, shm = self.C, self.shm
+        SEQ, PS = shm.i_seq, shm.i_psleep
+        ACK, STATUS, CS, PH = shm.i_ack, shm.i_status, shm.i_csleep, shm.i_phase
+        spin = 0
+        last = 0  # the parent zeroed the block before starting this process
+        rd = os.read
+        n_sleeps = last_sleep = 0
+        fast = self.fast
+        step = None
+        wake_p = self.wake_p
+        while True:
+            s = C[SEQ]
+            if s == last:
+                n = spin
+                while n > 0:
+                    s = C[SEQ]
+                    if s != last:
+                        break
+                    n -= 1
+                if s == last:
+                    # adaptive like the parent: the full spin while sleeps are rare,
+                    # halved when they come often, probed again every 256 sleeps at zero
+                    n_sleeps += 1
+                    self.n_sleeps = n_sleeps
+                    if last - last_sleep >= 16 << 4:  # 16 commands (words step by 16)
+                        spin = self.spin_count
+                    elif spin:
+                        spin >>= 1
+                    elif n_sleeps % 256 == 0:
+                        spin = self.spin_count
+                    last_sleep = last
+                    C[CS] = 1
+                    while C[SEQ] == last:
+                        # blocks; the parent re-sends the wake-up byte if it waits more
+                        # than 1 ms for a command seen by nobody (a wake-up lost to a race)
+                        if not rd(self.wake_c, 4096):
+                            return  # the parent is gone
+                    C[CS] = 0
+                    s = C[SEQ]
+            last = s
+            code = s & 15
+            if code == CMD_SLOW:
+                op, args = self.recv()
+                try:
+                    value = getattr(self, "op_" + op)(*args)
+                    reply = (True, value)
+                except BaseException as e:  # noqa: BLE001 - report everything to the parent
+                    reply = (False, self.error_payload(e))
+                C[PH] = PH_IDLE
+                C[ACK] = s  # before the reply: once the parent has it, ack == seq holds
+                _send_msg(self.msg_p, reply)
+                fast = self.fast
+                step = fast.get(CMD_STEP)
+                if op == "init" and reply[0]:
+                    spin = self.spin_count
+                if op == "finish":
+                    return
+                continue
+            try:
+                if code == CMD_STEP:
+                    step()
+                else:
+                    fast[code]()
+            except BaseException as e:  # noqa: BLE001
+                C[STATUS] = ST_ERROR
+                C[ACK] = s
+                if C[PS]:
+                    os.write(wake_p, b"x")
+                _send_msg(self.msg_p, (False, self.error_payload(e)))
+                continue
+            C[ACK] = s
+            if C[PS]:
+                os.write(wake_p, b"x")
+
+
+def _worker_main():
+    _prepare_process()
+    args = [int(x) for x in sys.argv[1:]]
+    wake_c, wake_p, msg_c, msg_p, shm_fd, ni, no = args
+    handler = _LogToParent()
+    lg = logging.getLogger("cosim.fmu")
+    lg.addHandler(handler)
+    lg.propagate = False
+    w = _Worker(wake_c, wake_p, msg_c, msg_p, shm_fd, ni, no)
+    w.spin_count = _spin_iterations(float(os.environ.get("COSIM_ISOLATION_SPIN_US", "50")))
+    try:
+        w.run()
+    finally:
+        try:
+            if w.block is not None:
+                w.block.finish()
+        except Exception:  # noqa: BLE001
+            pass
+    os._exit(0)
