@@ -9,7 +9,7 @@ from pathlib import Path
 
 from . import build
 
-BENCHMARKS = ("bench_plant", "bench_master", "bench_control", "bench_studies", "bench_sweep")
+BENCHMARKS = ("bench_plant", "bench_master", "bench_control", "bench_studies", "bench_sweep", "bench_isolation")
 
 
 def _cmd_build(args) -> int:
@@ -33,6 +33,30 @@ def _cmd_run(args) -> int:
     for key, value in (summary or {}).items():
         if isinstance(value, (int, float)) or (isinstance(value, str) and len(value) < 80):
             print(f"  {key}: {value}")
+    return 0
+
+
+def _cmd_simulate(args) -> int:
+    """One closed-loop run from a scenario file (issue 8): 0 ran (to the end or a stop
+    condition), 1 the simulation failed (partial results written), 2 invalid file."""
+    from .config import ConfigError
+    from .scenario_file import load_scenario, run_scenario
+
+    try:
+        scn = load_scenario(args.scenario)
+        if args.isolate:
+            scn.data["plant"]["isolate"] = True
+        out = Path(args.out or Path("out") / scn.name)
+        summary = run_scenario(scn, out)
+    except ConfigError as exc:
+        print(f"cosim simulate: {exc}", file=sys.stderr)
+        return 2
+    print(f"{scn.name}: {summary['status']}"
+          + (f" ({summary['stop']})" if summary.get("stop") else "")
+          + f", t = {summary.get('t_end_s', 0):g} s, {summary.get('samples', 0)} samples; results in {out}")
+    if summary["status"] == "error":
+        print(f"cosim simulate: {summary['error']['message']}", file=sys.stderr)
+        return 1
     return 0
 
 
@@ -77,9 +101,24 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--quick", action="store_true", help="short horizon, for smoke runs and tests")
     p.set_defaults(func=_cmd_run)
 
+    p = sub.add_parser("simulate", help="one closed-loop run from a TOML scenario: cosim simulate SCENARIO --out DIR")
+    p.add_argument("scenario", help="scenario file (TOML; format in cosim/scenario_file.py)")
+    p.add_argument("--out", help="output folder (default out/NAME)")
+    p.add_argument("--isolate", action="store_true", help="run the plant FMU in a worker process")
+    p.set_defaults(func=_cmd_simulate)
+
     p = sub.add_parser("bench", help="run the benchmarks; prints 'name: value unit' lines")
     p.add_argument("--only", nargs="*", help=f"benchmarks to run (default all of {', '.join(BENCHMARKS)})")
     p.set_defaults(func=_cmd_bench)
+
+    # many runs (issue 7): options and command live in cosim/sweep/cli.py
+    from .sweep.cli import configure as _configure_sweep
+    _configure_sweep(sub.add_parser(
+        "sweep", help="many runs from a TOML spec: cosim sweep SPEC [--workers N | --scheduler ADDR]"))
+
+    # exchange with other tools (issue 6): check-plant, export-controller, export-ssp, ...
+    from .exchange.cli import configure as _configure_exchange
+    _configure_exchange(sub)
 
     args = parser.parse_args(argv)
     logging.basicConfig(level=logging.INFO if args.verbose else logging.WARNING,
