@@ -30,6 +30,30 @@ from __future__ import annotations
 
 import math
 
+# The controller FMU's variables, shared by the FMI 2.0 and 3.0 slaves (slaves/)
+PARAMETERS = [
+    ("soc_r", "Charge target SOC_r [1]"),
+    ("dod", "Depth of discharge of the usage history (LQ gain schedule) [1]"),
+    ("c_rate", "CCCV constant-current rate in C [1] (mode1 = 2)"),
+    ("f_th", "Fault detection threshold on f_hat [W]"),
+    ("period", "Sample period of the controller = communication step [s]"),
+    ("soc0", "Initial SOC estimate [1]; < 0: from the OCV at the first measurement"),
+    ("sigma_V_model", "Model error of V_t assumed by the state estimator [V]"),
+    ("sigma_theta0_rel", "Initial relative uncertainty of the capacity estimate [1]"),
+]
+OUTPUTS = [
+    ("I_cmd", "Current command [A], > 0 discharge, < 0 charge, held over the next step"),
+    ("T_inf_cmd", "Coolant temperature command [K]"),
+    ("mode", "1 = fast charging (Mode 1), 2 = fault-tolerant (Mode 2)"),
+    ("f_hat", "Estimated fault heat [W]"),
+    ("SOC_hat", "Estimated state of charge [1]"),
+]
+FMI_UNITS = {"I": "A", "V_t": "V", "T": "K", "I_cmd": "A", "T_inf_cmd": "K", "mode": "1",
+             "f_hat": "W", "SOC_hat": "1", "soc_r": "1", "dod": "1", "c_rate": "1",
+             "f_th": "W", "period": "s", "soc0": "1", "sigma_V_model": "V",
+             "sigma_theta0_rel": "1"}
+FMI_DEPENDENCIES = {"I_cmd": ["V_t", "T"], "T_inf_cmd": ["V_t", "T"], "SOC_hat": ["V_t"]}
+
 
 class ControllerCore:
     """Parameters (attributes, set before :meth:`initialize`): ``mode1`` (1 = LQ, 2 =

@@ -4,25 +4,7 @@
 from pythonfmu import Fmi2Causality, Fmi2Slave, Fmi2Variability, Integer, Real, String
 from pythonfmu.enums import Fmi2Status
 
-from cosim.exchange.controller_core import ControllerCore
-
-PARAMETERS = [
-    ("soc_r", "Charge target SOC_r [1]"),
-    ("dod", "Depth of discharge of the usage history (LQ gain schedule) [1]"),
-    ("c_rate", "CCCV constant-current rate in C [1] (mode1 = 2)"),
-    ("f_th", "Fault detection threshold on f_hat [W]"),
-    ("period", "Sample period of the controller = communication step [s]"),
-    ("soc0", "Initial SOC estimate [1]; < 0: from the OCV at the first measurement"),
-    ("sigma_V_model", "Model error of V_t assumed by the state estimator [V]"),
-    ("sigma_theta0_rel", "Initial relative uncertainty of the capacity estimate [1]"),
-]
-OUTPUTS = [
-    ("I_cmd", "Current command [A], > 0 discharge, < 0 charge, held over the next step"),
-    ("T_inf_cmd", "Coolant temperature command [K]"),
-    ("mode", "1 = fast charging (Mode 1), 2 = fault-tolerant (Mode 2)"),
-    ("f_hat", "Estimated fault heat [W]"),
-    ("SOC_hat", "Estimated state of charge [1]"),
-]
+from cosim.exchange.controller_core import FMI_DEPENDENCIES, FMI_UNITS, OUTPUTS, PARAMETERS, ControllerCore
 
 
 class ChargeController(Fmi2Slave):
@@ -32,11 +14,8 @@ class ChargeController(Fmi2Slave):
     description = ("Charge controller: state estimator, sliding-mode fault observer, decision "
                    "maker, LQ (or CCCV) Mode 1, fault-tolerant Mode 2. Current I > 0 discharge.")
 
-    FMI_UNITS = {"I": "A", "V_t": "V", "T": "K", "I_cmd": "A", "T_inf_cmd": "K", "mode": "1",
-                 "f_hat": "W", "SOC_hat": "1", "soc_r": "1", "dod": "1", "c_rate": "1",
-                 "f_th": "W", "period": "s", "soc0": "1", "sigma_V_model": "V",
-                 "sigma_theta0_rel": "1"}
-    FMI_DEPENDENCIES = {"I_cmd": ["V_t", "T"], "T_inf_cmd": ["V_t", "T"], "SOC_hat": ["V_t"]}
+    FMI_UNITS = FMI_UNITS
+    FMI_DEPENDENCIES = FMI_DEPENDENCIES
     FMI_RANGES = {"soc_r": (0.0, 1.0), "dod": (0.0, 1.0), "period": (1e-3, None)}
 
     def __init__(self, **kwargs):

@@ -3,25 +3,7 @@
 variables and logic as ``ChargeController.py`` (FMI 2.0)."""
 from pythonfmu3 import Fmi3Causality, Fmi3Slave, Fmi3Status, Fmi3Variability, Float64, Int32, String
 
-from cosim.exchange.controller_core import ControllerCore
-
-PARAMETERS = [
-    ("soc_r", "Charge target SOC_r [1]"),
-    ("dod", "Depth of discharge of the usage history (LQ gain schedule) [1]"),
-    ("c_rate", "CCCV constant-current rate in C [1] (mode1 = 2)"),
-    ("f_th", "Fault detection threshold on f_hat [W]"),
-    ("period", "Sample period of the controller = communication step [s]"),
-    ("soc0", "Initial SOC estimate [1]; < 0: from the OCV at the first measurement"),
-    ("sigma_V_model", "Model error of V_t assumed by the state estimator [V]"),
-    ("sigma_theta0_rel", "Initial relative uncertainty of the capacity estimate [1]"),
-]
-OUTPUTS = [
-    ("I_cmd", "Current command [A], > 0 discharge, < 0 charge, held over the next step"),
-    ("T_inf_cmd", "Coolant temperature command [K]"),
-    ("mode", "1 = fast charging (Mode 1), 2 = fault-tolerant (Mode 2)"),
-    ("f_hat", "Estimated fault heat [W]"),
-    ("SOC_hat", "Estimated state of charge [1]"),
-]
+from cosim.exchange.controller_core import FMI_DEPENDENCIES, FMI_UNITS, OUTPUTS, PARAMETERS, ControllerCore
 
 
 class ChargeController(Fmi3Slave):
@@ -31,11 +13,8 @@ class ChargeController(Fmi3Slave):
     description = ("Charge controller: state estimator, sliding-mode fault observer, decision "
                    "maker, LQ (or CCCV) Mode 1, fault-tolerant Mode 2. Current I > 0 discharge.")
 
-    FMI_UNITS = {"I": "A", "V_t": "V", "T": "K", "I_cmd": "A", "T_inf_cmd": "K", "mode": "1",
-                 "f_hat": "W", "SOC_hat": "1", "soc_r": "1", "dod": "1", "c_rate": "1",
-                 "f_th": "W", "period": "s", "soc0": "1", "sigma_V_model": "V",
-                 "sigma_theta0_rel": "1"}
-    FMI_DEPENDENCIES = {"I_cmd": ["V_t", "T"], "T_inf_cmd": ["V_t", "T"], "SOC_hat": ["V_t"]}
+    FMI_UNITS = FMI_UNITS
+    FMI_DEPENDENCIES = FMI_DEPENDENCIES
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
