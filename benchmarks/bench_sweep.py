@@ -5,9 +5,11 @@
 * ``sweep_speedup_2_workers``: wall time of one sweep of :data:`N_CHARGE` charging
   co-simulations (:func:`cosim.sweep.runs.charge_run`: plant FMU + charge-controller
   stack, CC-CV 0.5C from SOC 0.2, perturbed cell, sensor noise) on 1 local worker
-  process divided by the wall time on 2. End to end, as a user sees it: worker start
-  (spawn + imports, paid in parallel), runs, per-run record files and summary.csv (no
-  figure). The results of both sweeps are checked to be identical.
+  process divided by the wall time on 2, on warm worker pools (processes started and
+  imports done before the clock starts: the throughput of a long sweep); runs, per-run
+  record files and summary.csv (no figure). ``sweep_speedup_2_workers_cold`` is the
+  same end to end, as a user sees a first sweep: worker start (spawn + imports, paid
+  in parallel) included. The results of all sweeps are checked to be identical.
 * ``sweep_worker_start_s``: the first run of a worker minus a typical run (the imports of
   a fresh worker process).
 * ``sweep_overhead_{local,dask}_ms_per_run``: marginal cost of one more run of a run
@@ -35,13 +37,23 @@ N_CHARGE = 128
 N1, N2 = 40, 440
 
 
-def _charge_sweep(fmu: bytes):
+def _charge_sweep(fmu: bytes, n: int = N_CHARGE, seed: int = 2024):
     from cosim.sweep import Normal, Seed, Sweep, Uniform
 
     return Sweep("cosim.sweep.runs:charge_run",
                  {"c_rate": 0.5, "soc0": 0.2, "R0_scale": Uniform(0.9, 1.1),
                   "capacity_scale": Normal(1.0, 0.02, low=0.95, high=1.05), "noise_seed": Seed()},
-                 seed=2024, n=N_CHARGE, fmus={"Battery.fmu": fmu}, name="bench-charge")
+                 seed=seed, n=n, fmus={"Battery.fmu": fmu}, name="bench-charge")
+
+
+def _warm_pool_time(sweep, fmu: bytes, out: Path, workers: int):
+    """Wall time of ``sweep`` on a pool whose workers have already run a charge."""
+    import multiprocessing as mp
+    from concurrent.futures import ProcessPoolExecutor
+
+    with ProcessPoolExecutor(workers, mp_context=mp.get_context("spawn")) as pool:
+        _timed(_charge_sweep(fmu, n=4 * workers, seed=7), out / "warmup", pool)
+        return _timed(sweep, out / "run", pool)
 
 
 def _timed(sweep, out, executor=None, **kw):
@@ -67,8 +79,11 @@ def run(print_fn=print) -> dict:
         sweep = _charge_sweep(fmu)
         t1, r1 = _timed(sweep, tmp / "w1", workers=1)
         t2, r2 = _timed(sweep, tmp / "w2", workers=2)
-        same = ({k: json.dumps(v, sort_keys=True) for k, v in r1.results().items()}
-                == {k: json.dumps(v, sort_keys=True) for k, v in r2.results().items()})
+        tw1, rw1 = _warm_pool_time(sweep, fmu, tmp / "warm1", 1)
+        tw2, rw2 = _warm_pool_time(sweep, fmu, tmp / "warm2", 2)
+        ref = {k: json.dumps(v, sort_keys=True) for k, v in r1.results().items()}
+        same = all({k: json.dumps(v, sort_keys=True) for k, v in r.results().items()} == ref
+                   for r in (r2, rw1, rw2))
         if not same or len(r1.ok) != N_CHARGE:
             raise RuntimeError(f"bench_sweep: 1- and 2-worker sweeps differ or failed "
                                f"({len(r1.ok)}/{len(r2.ok)} ok of {N_CHARGE})")
@@ -78,7 +93,10 @@ def run(print_fn=print) -> dict:
         out["sweep_charge_run_s"] = typical
         out["sweep_wall_1_worker_s"] = t1
         out["sweep_wall_2_workers_s"] = t2
-        out["sweep_speedup_2_workers"] = t1 / t2
+        out["sweep_wall_1_worker_warm_s"] = tw1
+        out["sweep_wall_2_workers_warm_s"] = tw2
+        out["sweep_speedup_2_workers"] = tw1 / tw2
+        out["sweep_speedup_2_workers_cold"] = t1 / t2
         out["sweep_worker_start_s"] = first - typical
         for w, r in ((1, r1), (2, r2)):
             cpu = sum(x["cpu_time_s"] for x in r.records)
@@ -116,7 +134,7 @@ def run(print_fn=print) -> dict:
                 cluster.close()
                 quiet.setLevel(level)
 
-    units = {"sweep_speedup_2_workers": "x", "sweep_overhead_local_ms_per_run": "ms",
+    units = {"sweep_speedup_2_workers": "x", "sweep_speedup_2_workers_cold": "x", "sweep_overhead_local_ms_per_run": "ms",
              "sweep_overhead_dask_ms_per_run": "ms", "sweep_load_average_1min": "",
              "sweep_cpu_per_wall_1_worker": "", "sweep_cpu_per_wall_2_workers": ""}
     for k, v in out.items():
