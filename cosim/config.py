@@ -38,6 +38,8 @@ format.
 """
 from __future__ import annotations
 
+from abc import ABC, abstractmethod
+
 import difflib
 import math
 import os
@@ -143,7 +145,7 @@ def _leaf(key: str) -> str:
     return key.rsplit(".", 1)[-1] if key else "value"
 
 
-class Spec:
+class Spec(ABC):
     """Base of the value specs. ``default``: filled in when absent; ``required``:
     absence is an error; ``doc``: a description (for generated documentation)."""
 
@@ -159,8 +161,9 @@ class Spec:
     def allowed(self, key: str) -> str | None:
         return None
 
+    @abstractmethod
     def convert(self, value, key: str, ctx: _Ctx):
-        raise NotImplementedError
+        """Checked and converted ``value`` of ``key`` (raises ConfigError)."""
 
     def __call__(self, value, key: str, ctx: _Ctx):
         out = self.convert(value, key, ctx)

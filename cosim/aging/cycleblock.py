@@ -26,6 +26,8 @@ Current sign: I > 0 discharge, I < 0 charge.
 """
 from __future__ import annotations
 
+from abc import abstractmethod
+
 from typing import Sequence
 
 import numpy as np
@@ -69,11 +71,13 @@ class CycleBlock(Block):
         self._out = self._outputs()
 
     # --- to implement ---------------------------------------------------------------------
+    @abstractmethod
     def _age(self, t: np.ndarray, soc: np.ndarray, T: np.ndarray, I: np.ndarray) -> None:
-        raise NotImplementedError
+        """Age the model over one cycle's samples."""
 
+    @abstractmethod
     def _outputs(self) -> tuple[float, ...]:
-        raise NotImplementedError
+        """The block's outputs for the current aging state."""
 
     # --- Block interface ------------------------------------------------------------------
     def start(self, t0: float, u: Sequence[float]) -> Sequence[float]:

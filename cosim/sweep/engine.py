@@ -33,6 +33,8 @@ runs are run again unless ``retry_failed=False``; ``rerun=True`` runs everything
 """
 from __future__ import annotations
 
+from abc import ABC, abstractmethod
+
 import atexit
 import concurrent.futures as cf
 import datetime as _dt
@@ -473,13 +475,14 @@ def _dask():
     return distributed
 
 
-class _Backend:
+class _Backend(ABC):
     kind = "?"
     window = 1
     bundle_arg = None
 
+    @abstractmethod
     def submit(self, fn, task) -> cf.Future:
-        raise NotImplementedError
+        """Start ``fn(task)``; returns its future."""
 
     def broken(self, exc) -> bool:
         return False

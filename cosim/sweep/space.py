@@ -28,6 +28,8 @@ value, a distribution or the seed changes the ids of the runs concerned. Each ru
 """
 from __future__ import annotations
 
+from abc import ABC, abstractmethod
+
 import hashlib
 import itertools
 import json
@@ -72,15 +74,16 @@ def run_id_of(function: str, seed: int, params: Mapping[str, Any], sample: int =
 
 
 # ---- distributions ---------------------------------------------------------------------
-class Distribution:
+class Distribution(ABC):
     """A random parameter: ``sample(rng)`` returns one JSON scalar."""
 
     kind: str = ""
     #: constructor keys of the spec form {dist = kind, ...} -> required?
     keys: dict[str, bool] = {}
 
-    def sample(self, rng: np.random.Generator) -> Any:  # pragma: no cover - abstract
-        raise NotImplementedError
+    @abstractmethod
+    def sample(self, rng: np.random.Generator) -> Any:
+        """One draw from ``rng``."""
 
     def spec(self) -> dict:
         """The TOML/JSON form: ``{"dist": kind, key: value, ...}``."""
