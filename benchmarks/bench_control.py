@@ -21,6 +21,7 @@ import numpy as np
 
 from cosim.control import (DEFAULT_MODEL, CCCVCharger, ChargeController, DecisionMaker,
                            FaultTolerantController, GainTable, LQCharger, LQDesign)
+from cosim.control.stack import SEPARATE_BLOCKS_WIRING
 from cosim.estimation import SlidingModeFaultObserver, StateEstimator
 
 M = DEFAULT_MODEL
@@ -84,14 +85,7 @@ def _system(path, table, separate: bool):
     s.add(SlidingModeFaultObserver("obs"))
     s.add(DecisionMaker("dec"))
     s.add(LQCharger("lq", table=table))
-    for a, b in [("plant.V_t", "est.V_t"), ("lq.I_cmd", "est.I"),
-                 ("plant.V_t", "lq.V_t"), ("plant.T", "lq.T"), ("lq.I_cmd", "lq.I"),
-                 ("est.SOC_hat", "lq.SOC_hat"), ("est.V_c_hat", "lq.V_c_hat"),
-                 ("est.theta_hat", "lq.theta_hat"), ("est.R_hat", "lq.R_hat"),
-                 ("lq.I_cmd", "obs.I"), ("plant.V_t", "obs.V_t"), ("plant.T", "obs.T"),
-                 ("lq.T_inf_cmd", "obs.T_inf"), ("est.SOC_hat", "obs.SOC_hat"),
-                 ("obs.f_hat", "dec.f_hat"), ("lq.I_cmd", "plant.I"),
-                 ("lq.T_inf_cmd", "plant.T_inf")]:
+    for a, b in SEPARATE_BLOCKS_WIRING:
         s.connect(a, b)
     return s
 

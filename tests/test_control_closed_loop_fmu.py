@@ -11,6 +11,7 @@ import pytest
 from cosim.cell import NOMINAL
 from cosim.control import (DEFAULT_MODEL, ChargeController, DecisionMaker, GainTable,
                            LQCharger, LQDesign)
+from cosim.control.stack import SEPARATE_BLOCKS_WIRING
 from cosim.estimation import SlidingModeFaultObserver, StateEstimator
 from cosim.fmu import FmuBlock
 from cosim.master import System
@@ -110,14 +111,7 @@ def test_separate_blocks_compose_like_the_stack(battery_fmu, table, lq_run):
     s.add(SlidingModeFaultObserver("obs"))
     s.add(DecisionMaker("dec"))
     s.add(LQCharger("lq", table=table, soc_r=SOC_R))
-    for a, b in [("plant.V_t", "est.V_t"), ("lq.I_cmd", "est.I"),
-                 ("plant.V_t", "lq.V_t"), ("plant.T", "lq.T"), ("lq.I_cmd", "lq.I"),
-                 ("est.SOC_hat", "lq.SOC_hat"), ("est.V_c_hat", "lq.V_c_hat"),
-                 ("est.theta_hat", "lq.theta_hat"), ("est.R_hat", "lq.R_hat"),
-                 ("lq.I_cmd", "obs.I"), ("plant.V_t", "obs.V_t"), ("plant.T", "obs.T"),
-                 ("lq.T_inf_cmd", "obs.T_inf"), ("est.SOC_hat", "obs.SOC_hat"),
-                 ("obs.f_hat", "dec.f_hat"), ("lq.I_cmd", "plant.I"),
-                 ("lq.T_inf_cmd", "plant.T_inf")]:
+    for a, b in SEPARATE_BLOCKS_WIRING:
         s.connect(a, b)
     assert "cut (one-tick delay, not a direct input): lq.I_cmd -> est.I" in s.schedule()
     r = s.run(2000.0)

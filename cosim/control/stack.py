@@ -31,6 +31,21 @@ from cosim.estimation.ekf import StateEstimator
 from cosim.estimation.fault_observer import SlidingModeFaultObserver
 
 
+#: Connections of the same stack composed of separate blocks named ``est``
+#: (StateEstimator), ``obs`` (SlidingModeFaultObserver), ``dec`` (DecisionMaker) and
+#: ``lq`` (LQCharger) around a plant block ``plant``; ``lq.I_cmd -> est.I`` and
+#: ``lq.I_cmd -> lq.I`` are cut by the master (one-tick delay: the measured current).
+SEPARATE_BLOCKS_WIRING = (
+    ("plant.V_t", "est.V_t"), ("lq.I_cmd", "est.I"),
+    ("plant.V_t", "lq.V_t"), ("plant.T", "lq.T"), ("lq.I_cmd", "lq.I"),
+    ("est.SOC_hat", "lq.SOC_hat"), ("est.V_c_hat", "lq.V_c_hat"),
+    ("est.theta_hat", "lq.theta_hat"), ("est.R_hat", "lq.R_hat"),
+    ("lq.I_cmd", "obs.I"), ("plant.V_t", "obs.V_t"), ("plant.T", "obs.T"),
+    ("lq.T_inf_cmd", "obs.T_inf"), ("est.SOC_hat", "obs.SOC_hat"),
+    ("obs.f_hat", "dec.f_hat"), ("lq.I_cmd", "plant.I"),
+    ("lq.T_inf_cmd", "plant.T_inf"),
+)
+
 class ChargeController(Block):
     """Safe, health-adaptive charging controller (Fig. 3) as a single block.
 
