@@ -31,22 +31,16 @@ round trip is one foreign call from Python: the functions are called through
 ``ctypes.PyDLL`` with the channel address as a ready ``c_void_p`` and small ints only
 (no per-call argument conversion, no GIL hand-over while spinning).
 
-The helper is compiled on first use with the system C compiler (``CC``, default ``cc``)
-into a cache folder (``COSIM_CACHE_DIR``, default ``$XDG_CACHE_HOME/cosim`` or
-``~/.cache/cosim``), named by a hash of its source and the platform, written atomically
-(concurrent first uses are safe). Linux only (futex).
+The helper is compiled on first use with the system C compiler into the cache of
+:mod:`cosim.ccache`. Linux only (futex).
 """
 from __future__ import annotations
 
 import ctypes
-import hashlib
-import os
-import platform
-import shutil
-import subprocess
 import sys
-import tempfile
 from pathlib import Path
+
+from . import ccache
 
 CHANNEL_BYTES = 128  # two cache lines
 PARENT, WORKER = 0, 8  # first int64 word of each side's line
@@ -64,54 +58,13 @@ class HandshakeUnavailable(RuntimeError):
     """The futex helper cannot be built or loaded here (not Linux, no C compiler)."""
 
 
-def cache_dir() -> Path:
-    env = os.environ.get("COSIM_CACHE_DIR")
-    if env:
-        return Path(env)
-    base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
-    return Path(base) / "cosim"
+_FLAGS = ["-std=c11", "-O2", "-fPIC", "-shared", "-fvisibility=hidden", "-Wall", "-Wextra",
+          "-Werror"]
 
 
 def library_path() -> Path:
     """Where the compiled helper for this source and platform lives (or will)."""
-    h = hashlib.sha256(_SOURCE.read_bytes())
-    h.update(f"{sys.platform}|{platform.machine()}".encode())
-    return cache_dir() / f"handshake-{h.hexdigest()[:16]}.so"
-
-
-def _private_temp() -> Path:
-    """``$TMPDIR/cosim-<uid>``, ours alone (a folder others can write to could hold a
-    library we would load)."""
-    d = Path(tempfile.gettempdir()) / f"cosim-{os.getuid()}"
-    d.mkdir(mode=0o700, exist_ok=True)
-    st = d.stat()
-    if st.st_uid != os.getuid() or st.st_mode & 0o022:
-        raise HandshakeUnavailable(f"{d} is not a private folder of this user; set COSIM_CACHE_DIR")
-    return d
-
-
-def _compile(out: Path) -> None:
-    if not sys.platform.startswith("linux"):
-        raise HandshakeUnavailable(f"isolated FMUs need Linux futexes; this is {sys.platform}")
-    cc = os.environ.get("CC", "cc")
-    if shutil.which(cc) is None:
-        raise HandshakeUnavailable(
-            f"isolated FMUs need a C compiler to build their handshake helper once: {cc!r} "
-            f"not found (set CC or install gcc)")
-    out.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=out.parent, prefix=out.stem + ".", suffix=".tmp")
-    os.close(fd)
-    try:
-        cmd = [cc, "-std=c11", "-O2", "-fPIC", "-shared", "-fvisibility=hidden",
-               "-Wall", "-Wextra", "-Werror", str(_SOURCE), "-o", tmp]
-        proc = subprocess.run(cmd, capture_output=True, text=True)
-        if proc.returncode != 0:
-            raise HandshakeUnavailable("building the handshake helper failed:\n" + " ".join(cmd)
-                                       + "\n" + proc.stdout + proc.stderr)
-        os.replace(tmp, out)  # atomic: a concurrent first use loads a complete file
-    finally:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
+    return ccache.library_path(_SOURCE, "handshake", _FLAGS)
 
 
 def library() -> ctypes.PyDLL:
@@ -119,14 +72,12 @@ def library() -> ctypes.PyDLL:
     it releases the GIL itself while it sleeps."""
     global _LIB
     if _LIB is None:
-        path = library_path()
-        if not path.exists():
-            try:
-                _compile(path)
-            except OSError:  # cache folder not writable: a private temporary one
-                path = _private_temp() / path.name
-                if not path.exists():
-                    _compile(path)
+        if not sys.platform.startswith("linux"):
+            raise HandshakeUnavailable(f"isolated FMUs need Linux futexes; this is {sys.platform}")
+        try:
+            path = ccache.build(_SOURCE, "handshake", _FLAGS, "the isolated FMUs' handshake helper")
+        except ccache.BuildUnavailable as e:
+            raise HandshakeUnavailable(str(e)) from None
         lib = ctypes.PyDLL(str(path))
         # arguments: the channel as a c_void_p, then C ints; int64 results declared
         for name in ("cosim_hs_post", "cosim_hs_next", "cosim_hs_ack_next"):

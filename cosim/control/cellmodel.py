@@ -155,6 +155,9 @@ class CellModel:
             return ao[k] + so[k] * s, am[k] + sm[k] * s
 
         self.ocv, self.mu, self.slope, self.ocv3, self.ocv_mu = ocv, mu, slope, ocv3, ocv_mu
+        #: the same segments for the controller's C kernel (:mod:`cosim.control.fastpath`):
+        #: OCV and mu intercepts and slopes per segment, 1/spacing, last segment index
+        self.segments = (tuple(ao), tuple(so), tuple(am), tuple(sm), inv, n2)
 
     def secant_slope(self, soc: float, half_width: float) -> float:
         """(OCV(SOC + w) - OCV(SOC - w)) / (2 w) [V]: the slope seen by a spread of SOC.

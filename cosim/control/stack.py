@@ -16,16 +16,23 @@ Order within one tick t (inputs measured at t, commands held over [t, t + dt)):
 2. decision maker on the observer's f_hat(t) (latched Mode 2 once f_hat > f_th);
 3. Mode 1 or Mode 2 command (I_cmd, T_inf_cmd);
 4. observer: Eqs. (8)-(9) over [t, t + dt) with T(t) and the commands just decided.
+
+Speed: a Mode 1 (LQ) tick is run by a C transcription of these components when it can be
+built (:mod:`cosim.control.fastpath`; same results to the last bit, ~10x faster); the
+components, read through the controller's properties, always show the current state.
 """
 from __future__ import annotations
 
+import os
 
 from cosim.blocks import Block
 from cosim.cell import AgingCoefficients
+from cosim.control import fastpath
 from cosim.control.cccv import CCCVCharger
 from cosim.control.cellmodel import CellModel, DEFAULT_MODEL
 from cosim.control.decision import DecisionMaker, MODE_CHARGE
 from cosim.control.fault_tolerant import FaultTolerantController
+from cosim.control.limits import CurrentLimiter
 from cosim.control.lq import GainTable, LQCharger, LQDesign, LQWeights
 from cosim.estimation.ekf import StateEstimator
 from cosim.estimation.fault_observer import SlidingModeFaultObserver
@@ -64,6 +71,14 @@ class ChargeController(Block):
     weights, table : LQ weights (default :meth:`LQWeights.for_model`) or a prebuilt
         :class:`GainTable` (shared across runs; it must be designed for the same model).
     estimator, observer, mode2 : keyword dicts for the components' constructors.
+    fast : None (default) runs Mode 1 LQ ticks in the C kernel of
+        :mod:`cosim.control.fastpath` when it can be built (``COSIM_PURE_PYTHON=1``
+        disables it), True requires it (RuntimeError saying why not), False runs Python
+        only. The results are the same to the last bit.
+
+    The components (``estimator``, ``observer``, ``decision``, ``mode1``, ``mode2``) are
+    properties: reading one brings the kernel's state back into the Python objects. Read
+    them through the controller again after further ticks.
     """
 
     inputs = ("I", "V_t", "T")
@@ -82,8 +97,10 @@ class ChargeController(Block):
                  weights: LQWeights | None = None, table: GainTable | None = None,
                  f_th: float = 2.0, estimator: dict | None = None,
                  observer: dict | None = None, mode2: dict | None = None,
-                 lq: dict | None = None, cell=None):
+                 lq: dict | None = None, cell=None, fast: bool | None = None):
         super().__init__(name, period)
+        self._kernel = None
+        self.fast = fast
         if cell is not None:
             model = CellModel(cell)
         self.m = model
@@ -108,34 +125,184 @@ class ChargeController(Block):
         self.T_inf_nominal = model.T_ambient
         self.initial_outputs = (0.0, self.T_inf_nominal, MODE_CHARGE, 0.0)
 
+    # --- the components, always current (see the class docstring) -----------------------
+    def _own(self):
+        """Bring the kernel's state into the Python objects (they become the state)."""
+        k = self._kernel
+        if k is not None and k.kernel_owns:
+            self._kernel_pull()
+
+    @property
+    def estimator(self) -> StateEstimator:
+        self._own()
+        return self._estimator
+
+    @estimator.setter
+    def estimator(self, value):
+        self._own()
+        self._estimator = value
+
+    @property
+    def observer(self) -> SlidingModeFaultObserver:
+        self._own()
+        return self._observer
+
+    @observer.setter
+    def observer(self, value):
+        self._own()
+        self._observer = value
+
+    @property
+    def decision(self) -> DecisionMaker:
+        self._own()
+        return self._decision
+
+    @decision.setter
+    def decision(self, value):
+        self._own()
+        self._decision = value
+
+    @property
+    def mode1(self):
+        self._own()
+        return self._mode1
+
+    @mode1.setter
+    def mode1(self, value):
+        self._own()
+        self._mode1 = value
+
+    @property
+    def mode2(self) -> FaultTolerantController:
+        self._own()
+        return self._mode2
+
+    @mode2.setter
+    def mode2(self, value):
+        self._own()
+        self._mode2 = value
+
+    # --- Block --------------------------------------------------------------------------
     def start(self, t0, u):
-        self.estimator.start(t0, u)
-        self.observer.start(t0, u)
-        self.decision.start(t0, u)
-        self.mode1.start(t0, u)
-        self.mode2.start(t0, u)
+        self._own()
+        self._estimator.start(t0, u)
+        self._observer.start(t0, u)
+        self._decision.start(t0, u)
+        self._mode1.start(t0, u)
+        self._mode2.start(t0, u)
+        self._install_kernel()
         return self.initial_outputs
 
     def step(self, t, dt, u):
+        """One tick in Python (the reference; :meth:`start` may put the C kernel's
+        ``step``, which computes the same, in its place on this instance)."""
+        return self._python_step(t, dt, u)
+
+    def _python_step(self, t, dt, u):
         I, V_t, T = u[0], u[1], u[2]
-        est = self.estimator
+        est = self._estimator
         est.update(dt, I, V_t)
         soc, v_c, theta, R = est.soc, est.v_c, est.theta, est.R
-        f_hat = self.observer.f_hat
-        mode = self.decision.decide(t, f_hat)
+        observer = self._observer
+        f_hat = observer.f_hat
+        mode = self._decision.decide(t, f_hat)
         if mode == MODE_CHARGE:
             if self.mode1_kind == "lq":
-                I_cmd = self.mode1.command(t, I, V_t, T, soc, v_c, theta, R, dt)
+                I_cmd = self._mode1.command(t, I, V_t, T, soc, v_c, theta, R, dt)
             else:
-                I_cmd = self.mode1.step(t, dt, (I, V_t, T, soc))[0]
+                I_cmd = self._mode1.step(t, dt, (I, V_t, T, soc))[0]
             T_inf = self.T_inf_nominal
         else:
-            I_cmd, T_inf = self.mode2.command(I, V_t, T, soc, v_c, theta, R, f_hat)
-        self.observer.advance(dt, I_cmd, V_t, T, T_inf, soc, (I_cmd - I) * R)
+            I_cmd, T_inf = self._mode2.command(I, V_t, T, soc, v_c, theta, R, f_hat)
+            if self._kernel is not None:  # Mode 2 is latched: Python from now on
+                self._kernel.python_only = True
+        observer.advance(dt, I_cmd, V_t, T, T_inf, soc, (I_cmd - I) * R)
         return (I_cmd, T_inf, mode, f_hat)
+
+    def finish(self):
+        self._own()
+
+    # --- the C kernel (cosim.control.fastpath) ------------------------------------------
+    def _kernel_refusal(self) -> str | None:
+        """Why this controller's ticks cannot run in the kernel (None: they can)."""
+        if type(self).step is not ChargeController.step:
+            return f"{type(self).__name__} overrides step"
+        if self.mode1_kind != "lq":
+            return f"Mode 1 is {self.mode1_kind!r} (the kernel runs the LQ charger)"
+        kinds = ((self._estimator, StateEstimator), (self._observer, SlidingModeFaultObserver),
+                 (self._decision, DecisionMaker), (self._mode1, LQCharger),
+                 (self._mode1.limiter, CurrentLimiter))
+        for obj, cls in kinds:
+            if type(obj) is not cls:
+                return f"a component is a {type(obj).__name__}, not a {cls.__name__}"
+        for obj in (self._estimator, self._observer, self._mode1, self._mode1.limiter):
+            if obj.m is not self.m:
+                return "the components are designed from different cell models"
+        if os.environ.get("COSIM_PURE_PYTHON", "") not in ("", "0"):
+            return "COSIM_PURE_PYTHON is set"
+        if not fastpath.available():
+            return fastpath.unavailable_reason()
+        return None
+
+    def _install_kernel(self):
+        """Step with the kernel from now on, if allowed and possible (see ``fast``)."""
+        self.__dict__.pop("step", None)
+        if self._kernel is not None:
+            self._kernel.bind(None)
+            self._kernel = None
+        if self.fast is False:
+            return
+        why = self._kernel_refusal()
+        if why is not None:
+            if self.fast:
+                raise RuntimeError(f"controller {self.name!r}: fast=True, but its ticks "
+                                   f"cannot run in the C kernel: {why}")
+            return
+        k = fastpath.new_kernel()
+        k.bind(self)
+        self._kernel = k
+        self.step = k.step  # the master binds block.step after start
+
+    @property
+    def kernel_active(self) -> bool:
+        """True while the C kernel steps this controller (after :meth:`start`)."""
+        return self._kernel is not None and not self._kernel.python_only
+
+    def _kernel_push(self):
+        """The Python objects' state into the kernel (called by the kernel)."""
+        sl = self._mode1.slice
+        self._kernel.load(fastpath.state_of(self), self.m.segments,
+                          None if sl is None else fastpath.slice_info(sl))
+
+    def _kernel_pull(self):
+        """The kernel's state into the Python objects (called by the kernel and _own)."""
+        k = self._kernel
+        values, sl = k.dump()
+        fastpath.set_state(self, values, sl)
+        k.kernel_owns = False
+
+    def _kernel_slice(self, theta: float) -> tuple:
+        """The gain-table slice for theta, for the kernel (LQCharger.command)."""
+        q = self._mode1
+        return fastpath.slice_info(q.table.lattice_slice(theta, q.theta_reslice, q.dod, q.soc_r))
+
+    def __getstate__(self):
+        self._own()
+        d = dict(self.__dict__)
+        d.pop("step", None)
+        d["_kernel"] = None
+        return d
+
+    def __setstate__(self, d):
+        self.__dict__.update(d)
 
     # convenient views for recording / tests
     @property
     def estimates(self) -> tuple[float, float, float, float]:
-        e = self.estimator
+        """(SOC, V_c, theta, R) of the estimator (read without a state sync)."""
+        k = self._kernel
+        if k is not None and k.kernel_owns:
+            g, i = k.get, fastpath.INDEX
+            return g(i["e_soc"]), g(i["e_v_c"]), g(i["e_theta"]), g(i["e_R"])
+        e = self._estimator
         return e.soc, e.v_c, e.theta, e.R
