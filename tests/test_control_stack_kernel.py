@@ -1,0 +1,525 @@
+"""The C fast path of :class:`cosim.control.ChargeController` gives the same results to the
+last bit as the pure-Python stack (issue 15, "Speed": "Same results to the last bit as
+today").
+
+Every case runs the same thing twice, ``fast=False`` (the Python stack) and ``fast=True``
+(the kernel: estimator update of both branches, decision, LQ command with its gain lookup
+and charge bound, observer advance), and compares the outputs of every tick and the final
+internal states bit for bit (``float64`` bytes, NaNs included). The fast side is skipped,
+with the kernel's own reason, only where ``cosim.control.fastpath`` says it cannot be
+built. Before the kernel exists (no ``cosim.control.fastpath``) both sides are the
+Python stack; the tests that need the kernel itself skip then.
+
+The plants are synthetic (the controller model's own equations, exact RC
+discretisation, Euler thermal step) except in the closed loop through the master, which
+uses the project's plant FMU.
+"""
+from __future__ import annotations
+
+import inspect
+import math
+import os
+import subprocess
+import sys
+import textwrap
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from cosim.control import DEFAULT_MODEL, CellModel, ChargeController, GainTable, LQDesign
+
+try:  # the kernel's module (issue 15); absent before it is merged
+    from cosim.control import fastpath
+except ImportError:
+    fastpath = None
+
+M = DEFAULT_MODEL
+OUTPUTS = ChargeController.outputs
+DATA = Path(__file__).resolve().parents[1] / "cosim" / "data"
+#: shipped cell files (the project's LFP cell, a foreign NMC811 cell)
+CELLS = {"nmc811": DATA / "nmc811_lgm50_5ah.toml", "lfp": DATA / "lfp_1p1ah.toml"}
+#: synthetic sensors: the project's 1 mV / 0.1 K noise (cosim.scenarios.faults)
+SIGMA_V, SIGMA_T = 1e-3, 0.1
+
+
+# ---- building the two sides --------------------------------------------------------------
+def _make(fast: bool | None, **kw) -> ChargeController:
+    """ChargeController(fast=fast, **kw). Before the kernel is merged (no fastpath module
+    and no ``fast`` parameter) both sides are the Python stack."""
+    if fastpath is None and "fast" not in inspect.signature(ChargeController).parameters:
+        return ChargeController(**kw)
+    return ChargeController(fast=fast, **kw)
+
+
+def _skip_without_kernel():
+    """The fast side needs a kernel that can be built here; skip (saying why) if not."""
+    if fastpath is not None and not fastpath.available():
+        pytest.skip(f"C fast path unavailable: {fastpath.unavailable_reason()}")
+
+
+def _check_kernel_used(active: list[bool]):
+    """With the kernel merged and available, fast=True must really step the controller
+    (else the comparison would be Python against Python)."""
+    if fastpath is not None:
+        assert any(active), ("fast=True but kernel_active was never True (after start or "
+                             "the first steps): the comparison did not exercise the kernel")
+
+
+# ---- bit-exact comparison ----------------------------------------------------------------
+def _bits(x) -> bytes:
+    return np.asarray(x, dtype=np.float64).tobytes()
+
+
+def _assert_same_outputs(a: np.ndarray, b: np.ndarray, names=OUTPUTS, what="outputs"):
+    a, b = np.asarray(a, np.float64), np.asarray(b, np.float64)
+    assert a.shape == b.shape, f"{what}: {a.shape} ticks x signals (pure) vs {b.shape} (fast)"
+    if a.tobytes() == b.tobytes():
+        return
+    diff = a.view(np.int64) != b.view(np.int64)
+    k, j = (int(i) for i in np.argwhere(diff)[0])
+    raise AssertionError(f"{what} differ first at tick {k}, {names[j]}: pure {a[k, j]!r} vs "
+                         f"fast {b[k, j]!r} ({int(diff.sum())} values differ)")
+
+
+def _state(ctrl: ChargeController) -> dict:
+    """Every internal state that decides the next steps, read through the public
+    components (which syncs them from the kernel)."""
+    e, o, d, m2 = ctrl.estimator, ctrl.observer, ctrl.decision, ctrl.mode2
+    s = {f"estimator.{k}": getattr(e, k) for k in (
+        "soc", "v_c", "theta", "R", "P", "Pb", "bias", "p_R", "n_R_updates", "innovation",
+        "I_prev", "V_prev")}
+    s.update({f"observer.{k}": getattr(o, k) for k in ("T_hat", "f_hat", "injection")})
+    s.update({f"decision.{k}": getattr(d, k) for k in ("mode", "t_switch", "n_switches")})
+    s.update({f"mode2.{k}": getattr(m2, k) for k in (
+        "large", "below_low", "empty", "v_empty", "K_f1", "K_f2")})
+    s.update({f"mode2.limiter.{k}": getattr(m2.limiter, k) for k in ("bias", "cv", "trend")})
+    m1 = ctrl.mode1
+    if ctrl.mode1_kind == "lq":
+        s.update({f"mode1.{k}": getattr(m1, k) for k in (
+            "done", "tau_go", "I_lq", "tf_plan", "t_plan", "soc_r", "dod")})
+        s["mode1.slice.theta"] = None if m1.slice is None else m1.slice.theta
+        s.update({f"mode1.limiter.{k}": getattr(m1.limiter, k) for k in ("bias", "cv", "trend")})
+    return s
+
+
+def _same_value(a, b) -> bool:
+    if a is None or b is None:
+        return a is None and b is None
+    if isinstance(a, (bool, np.bool_)) or isinstance(b, (bool, np.bool_)):
+        return bool(a) == bool(b)
+    if isinstance(a, tuple) or isinstance(b, tuple):
+        return len(a) == len(b) and _bits(a) == _bits(b)
+    return _bits(a) == _bits(b)
+
+
+def _assert_same_state(pure: dict, fast: dict):
+    assert pure.keys() == fast.keys()
+    bad = [f"{k}: pure {pure[k]!r} vs fast {fast[k]!r}" for k in pure
+           if not _same_value(pure[k], fast[k])]
+    assert not bad, "final states differ:\n  " + "\n  ".join(bad)
+
+
+# ---- a synthetic plant in closed loop --------------------------------------------------------
+class Run:
+    """Outcome of :func:`_charge`: outputs (n, 4), the inputs the controller saw (n, 3),
+    the error raised (type name, message, tick) or None, the final state, values read by
+    the hook, and kernel_active after start and after each of the first steps."""
+
+    def __init__(self, out, inputs, error, state, reads, active):
+        self.out, self.inputs, self.error = out, inputs, error
+        self.state, self.reads, self.active = state, reads, active
+
+
+def _charge(ctrl: ChargeController, n: int, *, plant: CellModel = M, soc0: float = 0.6,
+            seed: int = 0, dt_of=lambda k: 1.0, fault_W=lambda k: 0.0,
+            load_A=lambda k: 0.0, ocv_offset_V: float = 0.0, corrupt=None,
+            hook=None) -> Run:
+    """Closed loop of ``ctrl`` on a cell model of ``plant``'s parameters: exact RC step
+    (Eqs. (1)-(2)), Euler step of the heat balance of Eq. (7) with the commanded coolant
+    and fault heat ``fault_W(k)`` [W], terminal voltage with ``ocv_offset_V`` on the OCV (a plant that is
+    not the model) and sensor noise. The applied current is the command plus
+    ``load_A(k)`` [A] (another consumer on the cell: current steps the charger measures).
+    ``corrupt``: {tick: (input index, value)} replaces one measured input;
+    ``hook(k, ctrl, reads)`` runs before the step of tick k."""
+    rng = np.random.default_rng(seed)
+    soc, v_c, T = soc0, 0.0, plant.T_ambient
+    I = 0.0
+    active = []
+    ctrl.start(0.0, (0.0, plant.ocv(soc), T))
+    active.append(bool(getattr(ctrl, "kernel_active", False)))
+    out, inputs, reads, error = [], [], [], None
+    t = 0.0
+    for k in range(n):
+        dt = dt_of(k)
+        u = [I, plant.ocv(soc) + ocv_offset_V - v_c - I * plant.R0
+             + SIGMA_V * rng.standard_normal(), T + SIGMA_T * rng.standard_normal()]
+        if corrupt and k in corrupt:
+            j, value = corrupt[k]
+            u[j] = value
+        if hook is not None:
+            hook(k, ctrl, reads)
+        inputs.append(u)
+        try:
+            y = ctrl.step(t, dt, tuple(u))
+        except Exception as exc:  # noqa: BLE001 - the same failure is what is compared
+            error = (type(exc).__name__, str(exc), k)
+            inputs.pop()
+            break
+        out.append(y)
+        if k < 3:
+            active.append(bool(getattr(ctrl, "kernel_active", False)))
+        I, T_inf = y[0] + load_A(k), y[1]
+        a, b = plant.rc_factors(dt)
+        q = I * (v_c + I * plant.R0) - I * T * plant.mu(soc) + fault_W(k)
+        T += dt * (-plant.hA * (T - T_inf) + q) / plant.mCp
+        soc -= plant.theta0 * I * dt
+        v_c = a * v_c + b * I
+        t += dt
+    return Run(np.asarray(out, np.float64).reshape(-1, 4),
+               np.asarray(inputs, np.float64).reshape(-1, 3), error, _state(ctrl), reads,
+               active)
+
+
+def _pair(n: int, ctrl_kw: dict, expect_kernel: bool = True, **run_kw) -> tuple[Run, Run]:
+    """The same closed loop with fast=False and fast=True, compared bit for bit."""
+    _skip_without_kernel()
+    pure = _charge(_make(False, **ctrl_kw), n, **run_kw)
+    fast = _charge(_make(True, **ctrl_kw), n, **run_kw)
+    assert not any(pure.active), "fast=False must never use the kernel"
+    if expect_kernel:
+        _check_kernel_used(fast.active)
+    _assert_same_outputs(pure.out, fast.out)
+    _assert_same_outputs(pure.inputs, fast.inputs, names=ChargeController.inputs,
+                         what="measured inputs")
+    assert pure.error == fast.error
+    _assert_same_state(pure.state, fast.state)
+    assert len(pure.reads) == len(fast.reads)
+    for ra, rb in zip(pure.reads, fast.reads):
+        assert _same_value(ra, rb), f"a value read mid-run differs: pure {ra!r} vs fast {rb!r}"
+    return pure, fast
+
+
+def _pulses(period: int = 200, width: int = 30, amp_A: float = 0.4):
+    """A discharging load of amp_A for ``width`` s every ``period`` s (R updates)."""
+    return lambda k: amp_A if (k % period) >= period - width else 0.0
+
+
+@pytest.fixture(scope="module")
+def table():
+    return GainTable(LQDesign(M))
+
+
+@pytest.fixture(scope="module")
+def nmc_table():
+    return GainTable(LQDesign(CellModel(CELLS["nmc811"])))
+
+
+# ---- 1. direct step loop, whole charges ----------------------------------------------------
+@pytest.mark.parametrize("soc0, n", [(0.2, 2300), (0.6, 1300)])
+def test_whole_charge_with_current_steps_is_bit_identical(table, soc0, n):
+    pure, fast = _pair(n, dict(table=table), soc0=soc0, seed=1, load_A=_pulses())
+    I_cmd = pure.out[:, 0]
+    # the premises: charged to the end (done latched), CV taper, R learned from steps
+    assert pure.state["mode1.done"] is True
+    k_done = int(np.nonzero(I_cmd == 0.0)[0][-1])
+    assert np.all(I_cmd[-50:] == 0.0) and k_done == n - 1
+    assert np.any((I_cmd < -0.2) & (I_cmd > -0.9 * table.design.w.design_current))
+    assert pure.state["estimator.n_R_updates"] >= 10
+    assert np.all(pure.out[:, 2] == 1.0)
+
+
+def test_default_fast_setting_is_the_kernel_and_bit_identical(table):
+    """fast=None (the default) uses the kernel when it can be built: same bits."""
+    _skip_without_kernel()
+    ref = _charge(_make(True, table=table), 600, seed=2, load_A=_pulses())
+    dflt = _charge(_make(None, table=table), 600, seed=2, load_A=_pulses())
+    _check_kernel_used(dflt.active)
+    _assert_same_outputs(ref.out, dflt.out)
+    _assert_same_state(ref.state, dflt.state)
+
+
+# ---- 2. closed loop through the master with the plant FMU ---------------------------------
+def _fmu_system(path, ctrl, fault_W: float = 0.0, t_fault: float = 400.0):
+    from cosim.fmu import FmuBlock
+    from cosim.master import System
+    from cosim.scenarios.faults import SensorNoise
+
+    s = System(1.0)
+    s.add(FmuBlock("plant", path, inputs=["I", "T_inf", "f", "DOD"],
+                   outputs=["V_t", "T", "SOC"], start={"SOC": 0.6}))
+    s.add(SensorNoise("sensor", SIGMA_V, SIGMA_T, seed=3))
+    s.add(ctrl)
+    for a, b in [("plant.V_t", "sensor.V_t"), ("plant.T", "sensor.T"),
+                 ("sensor.V_t_meas", "charger.V_t"), ("sensor.T_meas", "charger.T"),
+                 ("charger.I_cmd", "charger.I"), ("charger.I_cmd", "plant.I"),
+                 ("charger.T_inf_cmd", "plant.T_inf")]:
+        s.connect(a, b)
+    if fault_W:
+        s.at(t_fault, "plant.f", fault_W)
+    return s
+
+
+@pytest.mark.parametrize("fault_W", [0.0, 5.0])
+def test_closed_loop_on_the_plant_fmu_records_the_same_bits(battery_fmu, table, fault_W):
+    _skip_without_kernel()
+    runs, states, active = [], [], []
+    for fast in (False, True):
+        ctrl = _make(fast, name="charger", table=table)
+        seen = []
+
+        def probe(t, signals, ctrl=ctrl, seen=seen):  # a stop condition that never fires
+            if t < 3.0:
+                seen.append(bool(getattr(ctrl, "kernel_active", False)))
+            return False
+
+        with _fmu_system(battery_fmu, ctrl, fault_W) as s:
+            r = s.run(1200.0, progress=False, stop=[probe])
+        active.append(seen)
+        runs.append(r)
+        states.append(_state(ctrl))
+    pure, fast = runs
+    assert pure.error is None and fast.error is None
+    assert pure.names == fast.names and len(pure) == len(fast) == 1201
+    for name in ["time"] + pure.names:
+        _assert_same_outputs(pure[name][:, None], fast[name][:, None], names=(name,),
+                             what=f"recorded {name}")
+    _assert_same_state(*states)
+    assert not any(active[0])
+    _check_kernel_used(active[1])
+    if fault_W:
+        # the premise: a switch to Mode 2 mid-run (5 W: detected within 20-60 s)
+        t_sw = states[0]["decision.t_switch"]
+        assert 400.0 < t_sw < 460.0
+        assert np.all(pure["charger.mode"][pure.time > t_sw + 1.0] == 2.0)
+    else:
+        assert states[0]["mode1.done"] is True
+        assert pure.final("plant.SOC") > 0.97
+
+
+# ---- 3. thermal fault in the synthetic loop: Mode 2 mid-run ---------------------------------
+@pytest.mark.parametrize("fault_W", [3.0, 5.0])  # small (< f_lim = 4 W) and large fault
+def test_thermal_fault_switches_on_the_same_tick(table, fault_W):
+    k_fault = 350
+    pure, fast = _pair(900, dict(table=table), seed=4,
+                       fault_W=lambda k: fault_W if k >= k_fault else 0.0)
+    t_sw = pure.state["decision.t_switch"]
+    assert t_sw is not None and k_fault < t_sw < k_fault + 120
+    mode = pure.out[:, 2]
+    assert np.all(mode[:int(t_sw)] == 1.0) and np.all(mode[int(t_sw):] == 2.0)
+    assert pure.state["mode2.large"] is (fault_W > 4.0)  # f_hat estimated within 1 W
+    # Mode 2 discharges (large: I_H = 1C; small: I_L = 0.5C) and cools
+    assert np.any(pure.out[int(t_sw):, 0] > 0.0)
+    assert np.any(pure.out[int(t_sw):, 1] < M.T_ambient - 1.0)
+
+
+# ---- 4. a foreign cell: the estimator's bias-state branch ----------------------------------
+@pytest.fixture(scope="module")
+def cells_with_model_error(tmp_path_factory):
+    """The shipped cell files with a model-error bound [tables].ocv_error_mV (as an
+    identified cell file has: 6.6 mV for the NMC811 plant, 12.9 mV for the PyBaMM LFP
+    plant in the foreign-plants study): 10 mV NMC811, 13 mV LFP."""
+    out = {}
+    for name, mV in (("nmc811", 10.0), ("lfp", 13.0)):
+        text = CELLS[name].read_text()
+        assert "ocv_error_mV" not in text and "\n[tables]\n" in text
+        p = tmp_path_factory.mktemp("cells") / f"{name}.toml"
+        p.write_text(text.replace("\n[tables]\n", f"\n[tables]\nocv_error_mV = {mV}\n", 1))
+        out[name] = p
+    return out
+
+
+@pytest.mark.parametrize("name, n", [("nmc811", 2400), ("lfp", 1300)])
+def test_foreign_cell_with_ocv_error_bias_branch(table, nmc_table, cells_with_model_error,
+                                                 name, n):
+    path = cells_with_model_error[name]
+    plant = CellModel(CELLS[name])  # the plant: the cell's tables, off by 5 mV
+    tab = nmc_table if name == "nmc811" else table
+    pure, fast = _pair(n, dict(cell=path, table=tab), plant=plant, soc0=0.6, seed=5,
+                       ocv_offset_V=5e-3, load_A=_pulses(300, 40, 0.2 * plant.one_C))
+    # the premises: the model-error bound is on, the bias state moved, a whole charge
+    assert CellModel(path).ocv_error > 0.0 and plant.ocv_error == 0.0
+    assert pure.state["estimator.Pb"][3] > 0.0 and pure.state["estimator.bias"] != 0.0
+    assert pure.state["mode1.done"] is True
+    assert pure.state["estimator.n_R_updates"] >= 5
+
+
+# ---- 5. variants of the components -------------------------------------------------------
+@pytest.mark.parametrize("variant, fault_from", [
+    (dict(lq={"schedule": "frozen"}), None),
+    (dict(observer={"method": "sign"}), 500),
+    (dict(observer={"method": "sign", "n_sub": 1}), None),
+    (dict(estimator={"soc0": 0.5}), None),
+], ids=["frozen", "sign", "sign-1sub", "soc0"])
+def test_variants_are_bit_identical(table, variant, fault_from):
+    fault = (lambda k: 5.0 if k >= fault_from else 0.0) if fault_from else (lambda k: 0.0)
+    pure, fast = _pair(1600, dict(table=table, **variant), seed=6, fault_W=fault,
+                       load_A=_pulses(250, 20, 0.3))
+    if fault_from:
+        assert pure.state["decision.t_switch"] is not None
+    else:
+        assert pure.state["mode1.done"] is True
+
+
+# ---- 6. reading and writing components mid-run ---------------------------------------------
+def test_reads_and_new_target_mid_run(table):
+    def hook(k, ctrl, reads):
+        if k == 300:
+            reads.append(ctrl.estimator.soc)
+            reads.append(ctrl.mode1.tau_go)
+            ctrl.mode1.set_target(0.9)
+
+    pure, fast = _pair(900, dict(table=table), seed=7, hook=hook)
+    assert pure.state["mode1.soc_r"] == 0.9 and pure.state["mode1.done"] is True
+    assert pure.reads[0] < 0.9 - 0.05 and pure.reads[1] > 0.0
+    # stopped at the new target: SOC_hat within the tolerance of 0.9, not of 0.98
+    assert abs(pure.state["estimator.soc"] - 0.9) < 0.01
+
+
+def test_reading_every_tick_changes_nothing(table):
+    """Syncing the components out of the kernel and back every tick is lossless."""
+    def hook(k, ctrl, reads):
+        if 100 <= k < 400:
+            e, o, d, m1, m2 = ctrl.estimator, ctrl.observer, ctrl.decision, ctrl.mode1, ctrl.mode2
+            reads.append((e.soc, e.theta, e.R, o.f_hat, o.T_hat, d.mode, m1.tau_go,
+                          m1.I_lq, m1.limiter.bias, m2.K_f1))
+
+    pure, fast = _pair(700, dict(table=table), seed=8, hook=hook, load_A=_pulses())
+    untouched = _charge(_make(True, table=table), 700, seed=8, load_A=_pulses())
+    _assert_same_outputs(untouched.out, fast.out, what="outputs without / with reads")
+    _assert_same_state(untouched.state, fast.state)
+    assert len(pure.reads) == 300
+
+
+@pytest.mark.parametrize("target, value", [("observer.f_hat", 2.5), ("estimator.soc", 0.8)])
+def test_writes_between_steps_take_effect(table, target, value):
+    comp, attr = target.split(".")
+
+    def hook(k, ctrl, reads):
+        if k == 200:
+            setattr(getattr(ctrl, comp), attr, value)
+
+    pure, fast = _pair(600, dict(table=table), seed=9, hook=hook)
+    # the premise: the write changed the run (compared with the same run without it)
+    plain = _charge(_make(False, table=table), 600, seed=9)
+    assert pure.out[:200].tobytes() == plain.out[:200].tobytes()
+    assert pure.out[200:].tobytes() != plain.out[200:].tobytes()
+    if target == "observer.f_hat":  # decided at once on the written estimate
+        assert pure.state["decision.t_switch"] == 200.0
+
+
+# ---- 7. bad inputs and a change of the step ------------------------------------------------
+@pytest.mark.parametrize("corrupt", [
+    {300: (1, math.nan)}, {300: (1, math.inf)}, {300: (2, math.nan)}, {300: (0, math.nan)},
+    {0: (1, math.nan)},
+], ids=["nan-V_t", "inf-V_t", "nan-T", "nan-I", "nan-first-V_t"])
+def test_bad_measurement_gives_the_same_behaviour(table, corrupt):
+    """Same outputs up to the failure, the same exception type, message and tick (or the
+    same outputs after it), and the same states afterwards."""
+    pure, fast = _pair(500, dict(table=table), expect_kernel=0 not in corrupt, seed=10,
+                       corrupt=corrupt)
+    k_bad = next(iter(corrupt))
+    assert len(pure.out) >= k_bad  # the ticks before the bad sample ran
+
+
+def test_change_of_step_is_bit_identical(table):
+    """Period 1 s, then 2 s (estimator, observer and LQ re-derive their constants)."""
+    pure, fast = _pair(800, dict(table=table), seed=11,
+                       dt_of=lambda k: 1.0 if k < 300 else 2.0, load_A=_pulses())
+    assert pure.error is None and pure.state["mode1.done"] is True
+
+
+# ---- 8. fallbacks and the controller FMU's core --------------------------------------------
+def test_cccv_falls_back_to_the_same_bits():
+    pure = _charge(_make(False, mode1="cccv"), 1000, seed=12)
+    dflt = _charge(_make(None, mode1="cccv"), 1000, seed=12)
+    _assert_same_outputs(pure.out, dflt.out)
+    _assert_same_state(pure.state, dflt.state)
+    assert np.any(pure.out[:, 0] < 0.0)
+
+
+def test_controller_fmu_core_is_unaffected(table):
+    """The controller FMU's core (default fast setting) commands exactly what the pure
+    Python stack with the core's parameters does on the same measurements."""
+    from cosim.exchange.controller_core import ControllerCore
+
+    core = ControllerCore()
+    core.initialize(0.0)
+    ref = _make(False, name="ref", table=table, estimator={
+        "sigma_V_model": core.sigma_V_model, "sigma_theta0_rel": core.sigma_theta0_rel})
+    rng = np.random.default_rng(13)
+    soc, v_c, T, I = 0.6, 0.0, M.T_ambient, 0.0
+    a, b = M.rc_factors(1.0)
+    got, want = [], []
+    for k in range(400):
+        u = (I, M.ocv(soc) - v_c - I * M.R0 + SIGMA_V * rng.standard_normal(),
+             T + SIGMA_T * rng.standard_normal())
+        if k == 0:
+            ref.start(0.0, u)
+        want.append(ref.step(float(k), 1.0, u))
+        core.I, core.V_t, core.T = u
+        got.append((core.output("I_cmd"), core.output("T_inf_cmd"), core.output("mode"),
+                    core.output("f_hat")))
+        assert core.do_step(float(k), 1.0) is None
+        I = got[-1][0]
+        q = I * (v_c + I * M.R0) - I * T * M.mu(soc)
+        T += (-M.hA * (T - M.T_ambient) + q) / M.mCp
+        soc -= M.theta0 * I
+        v_c = a * v_c + b * I
+    _assert_same_outputs(np.array(want), np.array(got), what="controller FMU core outputs")
+    assert core.SOC_hat == ref.estimator.soc
+    assert np.all(np.array(got)[5:, 0] < 0.0)  # it charged
+
+
+# ---- the kernel is really used (needs cosim.control.fastpath) ------------------------------
+def test_kernel_is_active_when_available(table):
+    fp = pytest.importorskip("cosim.control.fastpath")
+    if not fp.available():
+        pytest.skip(f"C fast path unavailable: {fp.unavailable_reason()}")
+    assert fp.unavailable_reason() is None
+    fast = ChargeController(fast=True, table=table)
+    fast.start(0.0, (0.0, M.ocv(0.6), M.T_ambient))
+    assert fast.kernel_active is True
+    fast.step(0.0, 1.0, (0.0, M.ocv(0.6), M.T_ambient))
+    fast.step(1.0, 1.0, (0.0, M.ocv(0.6), M.T_ambient))
+    assert fast.kernel_active is True
+    pure = ChargeController(fast=False, table=table)
+    pure.start(0.0, (0.0, M.ocv(0.6), M.T_ambient))
+    assert pure.kernel_active is False
+
+
+def test_fast_true_names_why_the_kernel_cannot_be_built():
+    fp = pytest.importorskip("cosim.control.fastpath")
+    if fp.available():
+        pytest.skip("the C fast path can be built here: nothing to refuse")
+    reason = fp.unavailable_reason()
+    assert reason
+    with pytest.raises(RuntimeError) as err:
+        ChargeController(fast=True)
+    assert reason in str(err.value)
+
+
+def test_subclass_overriding_step_never_uses_the_kernel(table):
+    fp = pytest.importorskip("cosim.control.fastpath")
+    from cosim.scenarios.faults import StudyCharger
+
+    ctrl = StudyCharger("charger", table=table)
+    ctrl.start(0.0, (0.0, M.ocv(0.6), M.T_ambient))
+    ctrl.step(0.0, 1.0, (0.0, M.ocv(0.6), M.T_ambient))
+    assert ctrl.kernel_active is False, fp.__name__
+
+
+def test_pure_python_environment_disables_the_kernel():
+    pytest.importorskip("cosim.control.fastpath")
+    code = textwrap.dedent("""
+        from cosim.control import DEFAULT_MODEL as M, ChargeController
+        c = ChargeController()
+        c.start(0.0, (0.0, M.ocv(0.6), M.T_ambient))
+        c.step(0.0, 1.0, (0.0, M.ocv(0.6), M.T_ambient))
+        print(c.kernel_active)
+    """)
+    env = dict(os.environ, COSIM_PURE_PYTHON="1")
+    out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True,
+                         text=True, timeout=120)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.strip() == "False"
