@@ -409,6 +409,7 @@ def test_writes_between_steps_take_effect(table, target, value):
 
 
 # ---- 7. bad inputs and a change of the step ------------------------------------------------
+@pytest.mark.filterwarnings("ignore:invalid value encountered:RuntimeWarning")  # the planner on inf
 @pytest.mark.parametrize("corrupt", [
     {300: (1, math.nan)}, {300: (1, math.inf)}, {300: (2, math.nan)}, {300: (0, math.nan)},
     {0: (1, math.nan)},
