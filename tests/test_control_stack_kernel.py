@@ -423,6 +423,38 @@ def test_bad_measurement_gives_the_same_behaviour(table, corrupt):
     assert len(pure.out) >= k_bad  # the ticks before the bad sample ran
 
 
+@pytest.mark.parametrize("fast", [False, True], ids=["python", "kernel"])
+def test_non_finite_measurement_is_refused_and_changes_nothing(table, fast):
+    """A NaN temperature is refused with an error naming the input and the time, before
+    any state changes: the fault observer still detects a later 5 W fault at the tick it
+    does without the bad sample (a NaN in f_hat would never exceed f_th)."""
+    if fast:
+        _skip_without_kernel()
+    T_a = M.T_ambient
+
+    def run(bad_tick):
+        ctrl = _make(fast, table=table)
+        soc, v_c, T, I = 0.6, 0.0, T_a, 0.0
+        a, b = M.rc_factors(1.0)
+        ctrl.start(0.0, (0.0, M.ocv(soc), T))
+        for k in range(700):
+            u = (I, M.ocv(soc) - v_c - I * M.R0, T)
+            if k == bad_tick:
+                with pytest.raises(ValueError, match=r"'charger'.* t = 300.0 s: T = nan"):
+                    ctrl.step(float(k), 1.0, (I, u[1], math.nan))
+            I_cmd, T_inf = ctrl.step(float(k), 1.0, u)[:2]
+            q = I_cmd * (v_c + I_cmd * M.R0) - I_cmd * T * M.mu(soc) + (5.0 if k >= 350 else 0.0)
+            T += (-M.hA * (T - T_inf) + q) / M.mCp
+            soc -= M.theta0 * I_cmd
+            v_c = a * v_c + b * I_cmd
+            I = I_cmd
+        return ctrl.decision.t_switch
+
+    t_clean = run(-1)
+    assert t_clean is not None and 350.0 < t_clean < 450.0
+    assert run(300) == t_clean
+
+
 def test_change_of_step_is_bit_identical(table):
     """Period 1 s, then 2 s (estimator, observer and LQ re-derive their constants)."""
     pure, fast = _pair(800, dict(table=table), seed=11,

@@ -23,6 +23,7 @@ components, read through the controller's properties, always show the current st
 """
 from __future__ import annotations
 
+import math
 import os
 
 from cosim.blocks import Block
@@ -200,6 +201,13 @@ class ChargeController(Block):
 
     def _python_step(self, t, dt, u):
         I, V_t, T = u[0], u[1], u[2]
+        if not (math.isfinite(I) and math.isfinite(V_t) and math.isfinite(T)):
+            # refuse before any state changes: a NaN would stay in the estimates for good
+            # (a NaN f_hat never exceeds f_th: fault detection would be off)
+            bad = ", ".join(f"{n} = {x!r}" for n, x in zip(self.inputs, (I, V_t, T))
+                            if not math.isfinite(x))
+            raise ValueError(f"controller {self.name!r}: non-finite measurement at "
+                             f"t = {t} s: {bad}")
         est = self._estimator
         est.update(dt, I, V_t)
         soc, v_c, theta, R = est.soc, est.v_c, est.theta, est.R

@@ -459,6 +459,7 @@ static int observer_advance(const Kernel *k, double *w, double dt, double I, dou
 /* --- ChargeController.step (stack.py), Mode 1 LQ -------------------------------------- */
 static int fast_tick(Kernel *k, double t, double dt, double I, double V_t, double T,
                      double out[4]) {
+    if (!isfinite(I) || !isfinite(V_t) || !isfinite(T)) return BAIL; /* Python refuses it */
     double w[N_FIELDS];
     memcpy(w, k->s, sizeof w);
     Slice pending = {0};
