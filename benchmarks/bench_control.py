@@ -3,7 +3,10 @@
 ``run(print_fn=print) -> dict`` prints ``name: value unit`` lines and returns the values.
 Per-step costs are the best of several repetitions (wall-clock on this machine):
 
-* each block's ``step`` alone, on recorded inputs of a closed-loop LQ charge;
+* each block's ``step`` alone, on recorded inputs of a closed-loop LQ charge, and the
+  :class:`~cosim.control.ChargeController` stack with its C kernel
+  (``stack_us_per_step``, :mod:`cosim.control.fastpath`) and without it
+  (``stack_python_us_per_step``; ratio ``stack_kernel_speedup``);
 * the whole closed loop through the master: plant FMU + estimator + observer + decision
   maker + LQ + recorder, (a) as the one-block :class:`~cosim.control.ChargeController`
   stack (``closed_loop_us_per_step``) and (b) as five separate blocks wired by the
@@ -251,6 +254,10 @@ def run(print_fn=print) -> dict:
                                   lambda k: (us[k][0], us[k][1], us[k][2], 0.8, -0.01, M.theta0,
                                              M.R0, 3.0)), "us")
     emit("stack_us_per_step", blk(lambda: ChargeController(table=table), lambda k: us[k]), "us")
+    # the same stack without its C kernel (cosim.control.fastpath): the Python reference
+    py_us = blk(lambda: ChargeController(table=table, fast=False), lambda k: us[k])
+    emit("stack_python_us_per_step", py_us, "us")
+    emit("stack_kernel_speedup", py_us / res["stack_us_per_step"], "")
 
     try:
         cl = _closed_loop_figures(_fmu_path(), table)
