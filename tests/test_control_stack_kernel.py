@@ -556,3 +556,20 @@ def test_pure_python_environment_disables_the_kernel():
                          text=True, timeout=120)
     assert out.returncode == 0, out.stderr
     assert out.stdout.strip() == "False"
+
+
+def test_the_kernel_builds_wherever_a_compiler_and_the_python_headers_exist():
+    """A build failure would silently cost the speed (every test above would skip its
+    fast side): where it can be built, it must be."""
+    import shutil
+    import sysconfig
+
+    fp = pytest.importorskip("cosim.control.fastpath")
+    if os.environ.get("COSIM_PURE_PYTHON", "") not in ("", "0"):
+        pytest.skip("COSIM_PURE_PYTHON is set")
+    cc = os.environ.get("CC", "cc")
+    header = Path(sysconfig.get_paths()["include"]) / "Python.h"
+    if shutil.which(cc) is None or not header.is_file():
+        pytest.skip(f"no C compiler {cc!r} or no {header}")
+    assert fp.available(), fp.unavailable_reason()
+

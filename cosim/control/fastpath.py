@@ -64,9 +64,12 @@ _NAN = math.nan
 
 
 def _flags() -> list[str]:
+    # no -Werror: a warning new in another compiler version must not cost the kernel
+    # (tests/test_control_stack_kernel.py requires it to build wherever cc and the
+    # Python headers exist)
     inc = sysconfig.get_paths()["include"]
     return ["-std=c11", "-O2", "-ffp-contract=off", "-fno-fast-math", "-fPIC", "-shared",
-            "-fvisibility=hidden", "-Wall", "-Wextra", "-Werror", "-Wno-unused-parameter",
+            "-fvisibility=hidden", "-Wall", "-Wextra", "-Wno-unused-parameter",
             "-Wno-missing-field-initializers", "-Wno-cast-function-type", f"-I{inc}"]
 
 
