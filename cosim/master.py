@@ -57,7 +57,9 @@ ModelStructure of FMUs. In the default (sampled) mode the dependencies of the FM
 outputs on its inputs are used for initialization only: blocks start in an order in
 which the blocks feeding an FMU input that its outputs depend on start first, so the
 outputs at t0 are consistent with those inputs; a cycle at t0 (controller <-> plant)
-is cut at the FMU, which is initialized with the inputs known so far (start values).
+is cut at the FMU, which is initialized with the inputs known so far: the outputs of
+blocks already started or declaring ``initial_outputs``, and its own start values for
+the others (a Python block without ``initial_outputs`` has no value before it starts).
 With ``direct_feedthrough=True`` they also define the block's direct edges (above).
 
 Stop time. ``run(t_end)`` with ``t_end`` off the grid runs the ticks up to the last
@@ -887,8 +889,14 @@ class System:
         self._time_cell = ctypes.c_double.from_buffer(V, 0)
         V[0] = self.t0
         self._python_inputs = {}
+        # blocks whose output slots hold values: FMUs (start values) and Python blocks
+        # with initial_outputs, then every block once started; a connection from any other
+        # block leaves its destination's own start value in place at initialization
+        self._valued = set()
         for b in bl:
             blk = b.block
+            if b.is_fast or getattr(blk, "initial_outputs", None) is not None:
+                self._valued.add(b.idx)
             if b.is_fast:
                 for j, x in enumerate(blk.input_start):
                     V[b.in_slot + j] = x
@@ -957,6 +965,7 @@ class System:
                                  function="start", time=t0)
             for j, x in enumerate(y):
                 V[b.out_slot + j] = x
+            self._valued.add(b.idx)
         for b in bl:
             if b.pending_slot >= 0:
                 for j in range(b.n_out):
@@ -965,8 +974,9 @@ class System:
 
     def _gather_slow(self, b: _BlockInfo) -> list[float]:
         V = self.V
+        valued = self._valued
         for c in self._conns:
-            if c.dst_b == b.idx:
+            if c.dst_b == b.idx and c.src_b in valued:
                 V[c.dst_slot] = c.mapping.apply(V[c.src_slot])
         u = [V[b.in_slot + j] for j in range(b.n_in)]
         if b.idx in self._python_inputs:

@@ -628,3 +628,40 @@ def test_initialization_error_is_reported_and_cleaned_up(battery_fmu):
     assert e.block == "plant" and e.function == "fmi2ExitInitializationMode" and e.time == 0.0
     assert e.fmu_message and "m" in e.fmu_message and len(e.result) == 0
     assert p._fmu is None and p._unzipdir is None
+
+
+class _Coolant(Block):
+    """A feedthrough controller without initial_outputs: T_inf from the measured T."""
+
+    inputs, outputs, feedthrough = ("T",), ("T_inf",), True
+
+    def step(self, t, dt, u):
+        return (u[0] - 5.0,)
+
+
+def test_an_fmu_in_a_loop_is_initialized_with_its_start_values_not_zeros(battery_fmu):
+    """The loop plant.T -> coolant -> plant.T_inf is cut at the plant (its T does not
+    depend on T_inf at t0): the plant is initialized before the controller has a value,
+    and its input then keeps its start value (master docstring). Before, the controller's
+    empty output slot was fed: the plant refused to initialize with T_inf = 0 K."""
+    from cosim.recorder import Observer
+
+    plant = FmuBlock("plant", battery_fmu, inputs=["T_inf"], outputs=["T"])
+    seen = {}
+
+    class AtInit(Observer):
+        def start(self, names, t0):
+            seen["T_inf"] = plant.get("T_inf")  # what the FMU was initialized with
+
+        def step(self, t, values):
+            pass
+
+    s = System(1.0)
+    s.add(plant)
+    s.add(_Coolant("cool"))
+    s.connect("plant.T", "cool.T")
+    s.connect("cool.T_inf", "plant.T_inf")
+    s.observers.append(AtInit())
+    r = s.run(2.0)
+    assert seen["T_inf"] == pytest.approx(CELL.T_ambient_K)
+    assert r["plant.T_inf"][0] == pytest.approx(r["plant.T"][0] - 5.0)  # then the loop
