@@ -558,11 +558,17 @@ def run_fault_case_1(out: Path, quick: bool = False) -> dict:
          "above 50 C (unsafe zone, Fig. 9d)"],
         ["SOC at the end (FTC)", _fmt(summary["soc_end"], 3), "0 (Fig. 9c, discharged at I_H = 1C)"],
     ])
+    ftc = m["ftc"]
+    if ftc["stop"] == "time limit":  # the discharge ended at the measured-voltage floor
+        discharge = (f"then I_H = 1C until the measured-voltage floor (V_min + 2 mV) ends the "
+                     f"discharge for good at plant SOC {ftc['soc_end']:.4f}, above the run's "
+                     f"stop at SOC {SOC_STOP}, so the run rests (I = 0) to the time limit")
+    else:
+        discharge = f"then I_H = 1C to SOC = 0 (run stopped at plant SOC {SOC_STOP})"
     notes = (
         f"FTC = Algorithm 1: after the detection (f_hat > {F_TH_W:g} W) the small-fault branch "
         f"(I_L) runs until f_hat > f_lim = {F_LIM_W:g} W ({_fmt(summary['large_fault_delay_s'], 0)} s "
-        "after the onset), then I_H = 1C to SOC = 0 (run stopped at plant SOC "
-        f"{SOC_STOP}) with the coolant law (B.8)-(B.9) clipped to [-20 C, 25 C]. "
+        f"after the onset), {discharge}, with the coolant law (B.8)-(B.9) clipped to [-20 C, 25 C]. "
         f"No control: {summary['uncontrolled_definition']}.\n\n"
         "With the paper's weights beta2 = 1, beta3 = 5 the coolant offset of (B.9) is only "
         "-(1 - sqrt(5/6)) (f + Q)/hA = -0.087 (f + Q)/hA, about -5 K for 5 W with this cell's "
