@@ -50,7 +50,7 @@ from ..fastblock import FastOps
 from . import extracted, fmilog
 from .binding import FmiBinding, TypedValues, describe_values
 from .cosimulation import CoSimulationStepper
-from .model_exchange import ModelExchangeIntegrator
+from .model_exchange import SOLVERS, ModelExchangeIntegrator
 from .variables import FmuVariable, parse_start, port_kind, resolve_shapes, start_values_flat, status_name
 
 __all__ = ["FmuBlock"]
@@ -77,6 +77,12 @@ class FmuBlock(Block):
     debug_logging : instantiate with loggingOn (the FMU's debug messages).
     rtol, atol, max_step, event_tol : Model Exchange integrator settings (atol is
         multiplied by each state's nominal value; max_step [s]; event_tol [s]).
+    solver : Model Exchange method: "auto" (default: Dormand-Prince 5(4), changing to
+        the L-stable Rosenbrock method RODAS3 when the FMU turns out stiff; logged at
+        INFO, time in ``stiff_at``), "dopri5" (explicit only; a stiff FMU is refused
+        with a clear error when it would take more than 1e6 steps per communication
+        step) or "rosenbrock" (from the start). See
+        :class:`~cosim.fmu.model_exchange.ModelExchangeIntegrator`.
     tolerance : tolerance passed to the FMU at initialization (None: the
         DefaultExperiment tolerance of the model description, if it has one).
     validate : also run fmpy's semantic checks of the model description.
@@ -90,7 +96,7 @@ class FmuBlock(Block):
                  period: float | None = None, interface: str | None = None,
                  direct_feedthrough: bool = False, debug_logging: bool = False,
                  rtol: float = 1e-6, atol: float = 1e-9, max_step: float | None = None,
-                 event_tol: float = 1e-10, tolerance: float | None = None,
+                 event_tol: float = 1e-10, solver: str = "auto", tolerance: float | None = None,
                  validate: bool = False, isolate: bool = False, timeout: float | None = 60.0,
                  limits: archive.ArchiveLimits | None = None):
         super().__init__(name, period)
@@ -106,7 +112,7 @@ class FmuBlock(Block):
                                  period=period, interface=interface,
                                  direct_feedthrough=direct_feedthrough, debug_logging=debug_logging,
                                  rtol=rtol, atol=atol, max_step=max_step, event_tol=event_tol,
-                                 tolerance=tolerance, validate=False, limits=limits)
+                                 solver=solver, tolerance=tolerance, validate=False, limits=limits)
         try:
             md = archive.read_model_description(self.path, limits=self.limits)
         except archive.FmuArchiveError as e:
@@ -142,6 +148,10 @@ class FmuBlock(Block):
         self.interface = interface
         self.model_identifier = impl.modelIdentifier
         self.rtol, self.atol, self.max_step, self.event_tol = rtol, atol, max_step, event_tol
+        if solver not in SOLVERS:
+            raise ValueError(f"FmuBlock {name!r}: solver must be one of "
+                             f"{', '.join(map(repr, SOLVERS))}, got {solver!r}")
+        self.solver = solver
         de = md.defaultExperiment
         de_tol = getattr(de, "tolerance", None) if de is not None else None
         self.tolerance = tolerance if tolerance is not None else (float(de_tol) if de_tol else None)
@@ -217,7 +227,9 @@ class FmuBlock(Block):
         self.last_message: str | None = None
         self.last_error_message: str | None = None
         self.messages: deque = deque(maxlen=200)
-        self._counters = dict(n_state_events=0, n_time_events=0, n_step_events=0, n_rhs=0)
+        self._counters = dict(n_state_events=0, n_time_events=0, n_step_events=0, n_rhs=0,
+                              n_steps=0, n_rejected=0, stiff_at=None)
+        self._n_jac = 0
         self._event_times: list[float] = []
         self._fmu = None
         self._bind = None
@@ -300,7 +312,16 @@ class FmuBlock(Block):
     n_time_events = _counter("n_time_events")
     n_step_events = _counter("n_step_events")
     n_rhs = _counter("n_rhs")
+    #: ME integrator statistics: accepted / rejected steps, the time the FMU turned stiff
+    n_steps = _counter("n_steps")
+    n_rejected = _counter("n_rejected")
+    stiff_at = _counter("stiff_at")
     del _counter
+
+    @property
+    def n_jac(self) -> int:
+        """Jacobian evaluations of the ME integrator's Rosenbrock method."""
+        return self._me.n_jac if self._me is not None else self._n_jac
 
     @property
     def event_times(self) -> list[float]:
@@ -469,7 +490,8 @@ class FmuBlock(Block):
         if self.interface == "me":
             self._me = ModelExchangeIntegrator(
                 self._bind, self.n_states, self.n_event_indicators, rtol=self.rtol,
-                atol=self.atol, max_step=self.max_step, event_tol=self.event_tol, name=self.name)
+                atol=self.atol, max_step=self.max_step, event_tol=self.event_tol, name=self.name,
+                solver=self.solver)
             if self._track is not None:
                 self._track(self._bind.raw)  # the worker marks each ME call
             self._me.initialize(self.time)
@@ -594,6 +616,7 @@ class FmuBlock(Block):
             if me is not None:  # keep the event statistics after the run
                 for k in self._counters:
                     self._counters[k] = getattr(me, k)
+                self._n_jac = me.n_jac
                 self._event_times = list(me.event_times)
                 self._me = None
             self._V = None

@@ -3,7 +3,12 @@
 :class:`ModelExchangeIntegrator` integrates an instantiated and initialized ME FMU
 between communication points with an embedded adaptive Dormand-Prince 5(4) method
 (``rtol``/``atol``; atol is scaled by each state's nominal value), inputs held over the
-step. Events:
+step. Stiff FMUs (``solver="auto"``, the default): when Hairer's stiffness test of
+DOPRI5 fires, the integration continues with the L-stable Rosenbrock method RODAS3 of
+:mod:`cosim.fmu.rosenbrock` (``solver="dopri5"`` / ``"rosenbrock"`` force one method).
+Both methods share the step loop and the event handling below; the event search uses
+the method's own solution inside the step (a DP5 step of the shortened size, or the
+cubic Hermite interpolant of the RODAS3 step). Events:
 
 * state events: a sign change of an event indicator over an accepted step (or, for an
   FMU without continuous states, between two checks ``max_step`` apart) is located by
@@ -38,11 +43,12 @@ import numpy as np
 
 from ..errors import FmuError, FmuTerminate
 from .binding import FmiBinding
+from .rosenbrock import ERROR_EXPONENT, RosenbrockStep, hermite
 from .variables import status_name
 
 log = logging.getLogger("cosim.fmu")
 
-__all__ = ["ModelExchangeIntegrator"]
+__all__ = ["ModelExchangeIntegrator", "SOLVERS"]
 
 # Dormand-Prince 5(4) coefficients (Dormand & Prince 1980)
 _C = (0.0, 1 / 5, 3 / 10, 4 / 5, 8 / 9, 1.0, 1.0)
@@ -57,6 +63,10 @@ _A = (
 )
 _A_NP = [np.asarray(a) for a in _A]
 _E = np.array([71 / 57600, 0.0, -71 / 16695, 71 / 1920, -17253 / 339200, 22 / 525, -1 / 40])
+
+#: the integrators of ``solver=`` (see ModelExchangeIntegrator)
+SOLVERS = ("auto", "dopri5", "rosenbrock")
+_MAX_STEPS = 1_000_000  # per communication step: a clear error instead of a hang
 
 
 def me_function_names(version: int) -> list[str]:
@@ -77,11 +87,22 @@ class ModelExchangeIntegrator:
     ``n_states``, ``n_event_indicators`` from the model description; ``rtol``, ``atol``
     (times the state nominals), ``max_step`` [s] (None: the communication step),
     ``event_tol`` [s]. ``name`` labels errors and log lines.
+
+    ``solver``: "auto" (default) integrates with Dormand-Prince 5(4) and changes, for
+    the rest of the run, to the L-stable Rosenbrock method RODAS3
+    (:mod:`cosim.fmu.rosenbrock`, Jacobian by finite differences) when Hairer's
+    stiffness test fires (one INFO line on the ``cosim.fmu`` logger naming the FMU and
+    the time; ``stiff_at`` holds that time); a non-stiff run is exactly the
+    Dormand-Prince one. "dopri5": the explicit method only; on a stiff FMU it warns
+    once and refuses with an error when the stability-held step could not reach the
+    end of the communication step within 1e6 steps. "rosenbrock": RODAS3 from the
+    start. Statistics: ``n_steps`` (accepted), ``n_rejected``, ``n_rhs`` (derivative
+    evaluations), ``n_jac`` (Jacobian evaluations).
     """
 
     def __init__(self, binding: FmiBinding, n_states: int, n_event_indicators: int, *,
                  rtol: float = 1e-6, atol: float = 1e-9, max_step: float | None = None,
-                 event_tol: float = 1e-10, name: str | None = None):
+                 event_tol: float = 1e-10, name: str | None = None, solver: str = "auto"):
         self.b = binding
         self.v = binding.version
         self.name = name or binding.name
@@ -93,6 +114,15 @@ class ModelExchangeIntegrator:
         self.n_state_events = self.n_time_events = self.n_step_events = 0
         self.event_times: list[float] = []
         self.n_rhs = 0
+        if solver not in SOLVERS:
+            raise ValueError(f"{self.name!r}: solver must be one of {', '.join(map(repr, SOLVERS))}, "
+                             f"got {solver!r}")
+        self.solver = solver
+        self.n_steps = self.n_rejected = 0
+        #: time [s] at which the stiffness test fired (None: it did not)
+        self.stiff_at: float | None = None
+        self._n_stiff = self._n_nonstiff = 0
+        self._x6 = None
         binding.bind(me_function_names(self.v))
         self.raw = binding.raw
         n, nz = self.n, self.nz
@@ -128,6 +158,17 @@ class ModelExchangeIntegrator:
         self._next_event = math.inf
         self._h_int = None
         self._deriv = "fmi2GetDerivatives" if self.v == 2 else "fmi3GetContinuousStateDerivatives"
+        self._method = _Rosenbrock(self) if solver == "rosenbrock" else _DormandPrince(self)
+
+    @property
+    def n_jac(self) -> int:
+        """Jacobian evaluations of the Rosenbrock method (0 for Dormand-Prince)."""
+        return self._method.n_jac
+
+    @property
+    def method(self) -> str:
+        """The method integrating now: "dopri5" or "rosenbrock"."""
+        return self._method.name
 
     @classmethod
     def for_fmpy(cls, fmu, model_description, **settings) -> "ModelExchangeIntegrator":
@@ -235,6 +276,8 @@ class ModelExchangeIntegrator:
         for i in range(1, 7):
             xi = x + h * (_A_NP[i] @ K[:i])
             self._rhs(t + _C[i] * h, xi, K[i])
+            if i == 5:
+                self._x6 = xi  # stage 6, also at t + h: for the stiffness test
         return xi, h * (_E @ K)  # row 6 of A is the 5th-order solution
 
     def _err_norm(self, x, x_new, err):
@@ -317,15 +360,19 @@ class ModelExchangeIntegrator:
         self.time = t_end
 
     def _advance_states(self, t, t_end, dt):
+        """Integrate the continuous states from t to t_end [s] with the current method
+        (see :class:`_DormandPrince`, :class:`_Rosenbrock`); events as in the module
+        docstring. Under ``solver="auto"`` the run changes to the Rosenbrock method
+        when the Dormand-Prince stiffness test fires."""
         n, nz = self.n, self.nz
         self.time = t
         x = self._x[:n].copy()
-        K = self._K[:, :n]
-        self._rhs(t, x, K[0])
+        m = self._method
+        m.start(t, x)
         max_step = self.max_step or dt
         h = self._h_int
         if h is None:
-            f0 = K[0]
+            f0 = m.f0
             sc = self.atol * self._nom[:n] + self.rtol * np.abs(x)
             d0 = math.sqrt(float(np.mean((x / sc) ** 2)))
             d1 = math.sqrt(float(np.mean((f0 / sc) ** 2)))
@@ -337,7 +384,7 @@ class ModelExchangeIntegrator:
         n_steps = 0
         while tc < t_end - eps_t:
             n_steps += 1
-            if n_steps > 1_000_000:
+            if n_steps > _MAX_STEPS:
                 raise self.b.error("integrator", 3, tc, "more than 1e6 steps in one communication step")
             h = min(h, max_step)
             target = min(t_end, self._next_event)
@@ -345,29 +392,30 @@ class ModelExchangeIntegrator:
             if tc + h >= target - eps_t:
                 h = target - tc
                 last = True
-            x_new, err = self._rk_step(tc, x, h, K)
+            x_new, err = m.attempt(tc, x, h)
             en = self._err_norm(x, x_new, err)
             if not np.all(np.isfinite(x_new)):
                 en = math.inf
+            ex = m.exponent
             if en > 1.0:
-                h *= max(0.2, 0.9 * en ** -0.2) if math.isfinite(en) else 0.2
+                self.n_rejected += 1
+                h *= max(0.2, 0.9 * en ** -ex) if math.isfinite(en) else 0.2
                 if h < 1e-14 * max(1.0, abs(tc)):
                     raise self.b.error("integrator", 3, tc, f"step size underflow at t = {tc:.9g} s")
                 continue
             t_new = tc + h
-            # accepted: the FMU holds (t_new, x_new) from the FSAL stage
+            self.n_steps += 1
+            m.accepted(t_new, x_new)  # the FMU holds (t_new, x_new) from here on
+            stiff = m.detects_stiffness and self._stiffness_test(h, x_new)
             if nz:
                 z_new = self._indicators(t_new, x_new)
                 crossed = (z_old > 0) != (z_new > 0)
                 if crossed.any():
-                    K0 = K[0].copy()
-                    Kl = np.empty_like(K)
-                    t0_, x0_ = tc, x
+                    x_at = m.interpolant(tc, x, h, x_new)
 
                     def state(s):
-                        Kl[0] = K0
-                        xs, _ = self._rk_step(t0_, x0_, s, Kl)
-                        return xs, self._indicators(t0_ + s, xs)
+                        xs = x_at(s)
+                        return xs, self._indicators(tc + s, xs)
 
                     te, xe = self._locate(tc, h, z_old, z_new, state, x_new)
                     self._x[:n] = xe
@@ -377,32 +425,81 @@ class ModelExchangeIntegrator:
                     x = self._x[:n].copy()
                     z_old = self._z[:nz].copy()
                     tc = te
-                    self._rhs(tc, x, K[0])
+                    m.start(tc, x)
                     continue
                 z_old = z_new
             tc, x = t_new, x_new
             self.time = tc
-            K[0] = K[6]
+            m.advance()
             self._x[:n] = x
             if self._step_completed(tc):
                 x = self._x[:n].copy()
                 z_old = self._z[:nz].copy() if nz else None
-                self._rhs(tc, x, K[0])
+                m.start(tc, x)
             if self._next_event <= tc + eps_t:
                 self._handle_event(tc, "time")
                 x = self._x[:n].copy()
                 z_old = self._z[:nz].copy() if nz else None
-                self._rhs(tc, x, K[0])
-            fac = 0.9 * en ** -0.2 if en > 0 else 5.0
+                m.start(tc, x)
+            fac = 0.9 * en ** -ex if en > 0 else 5.0
             h_next = h * min(5.0, max(0.2, fac))
             if not last or self._h_int is None:
                 self._h_int = h_next
             h = h_next if not last else (self._h_int or h_next)
+            if stiff:
+                m = self._on_stiff(m, tc, x, h, t_end, n_steps)
         # leave the FMU at (t_end, x)
         self._x[:n] = x
         self._set_time(t_end)
         self._set_states(t_end)
         self.time = t_end
+
+    def _stiffness_test(self, h, x_new) -> bool:
+        """Hairer's stiffness test for DOPRI5 (Hairer & Wanner, Solving ODEs II, Sec.
+        IV.2, as in their code DOPRI5): stages 6 and 7 are both at t + h, so
+        h * |f(x7) - f(x6)| / |x7 - x6| estimates h * |lambda| of the dominant
+        eigenvalue; above 3.25 (near the edge of DOPRI5's stability region) the step
+        size is held by stability, not accuracy. True after 15 such accepted steps in
+        a row (6 steps below it reset the count)."""
+        K = self._K
+        num = float(np.sum((K[6, :self.n] - K[5, :self.n]) ** 2))
+        den = float(np.sum((x_new - self._x6) ** 2))
+        if num > 0.0 and h * h * num > 3.25 ** 2 * den:
+            self._n_stiff += 1
+            self._n_nonstiff = 0
+            return self._n_stiff >= 15
+        self._n_nonstiff += 1
+        if self._n_nonstiff >= 6:
+            self._n_stiff = 0
+        return False
+
+    def _on_stiff(self, m, tc, x, h, t_end, n_steps):
+        """The stiffness test fired at tc [s] (K[0] = f(tc, x)): ``auto`` changes to
+        the Rosenbrock method; ``dopri5`` warns once, and refuses when the step h [s]
+        held by stability cannot reach t_end within the step limit."""
+        self._n_stiff = 0
+        if self.solver == "auto":
+            self.stiff_at = tc
+            log.info("%s: the FMU is stiff at t = %.9g s (DOPRI5 stiffness test): integrating "
+                     "with the Rosenbrock method (RODAS3) from here on", self.name, tc)
+            r = _Rosenbrock(self)
+            r.start(tc, x, f0=m.f0)
+            self._method = r
+            return r
+        left = (t_end - tc) / h
+        if n_steps + left > _MAX_STEPS:
+            raise self.b.error(
+                "integrator", 3, tc,
+                f"the FMU is stiff at t = {tc:.9g} s: with solver='dopri5' the step is held to "
+                f"about {h:.3g} s by stability and reaching t = {t_end:.9g} s would take "
+                f"about {left:.3g} steps, more than the limit of 1e6 per communication step; "
+                f"use solver='auto' or solver='rosenbrock'")
+        if self.stiff_at is None:
+            self.stiff_at = tc
+            log.warning("%s: the FMU is stiff at t = %.9g s (DOPRI5 stiffness test); solver="
+                        "'dopri5' keeps the explicit method (slow); solver='auto' would change "
+                        "to the Rosenbrock method", self.name, tc)
+        return m
 
     def _locate(self, t, h, z_lo, z_hi, state, x_hi=()):
         """Earliest indicator crossing inside (t, t + h]: regula falsi (Illinois) on the
@@ -467,3 +564,85 @@ class ModelExchangeIntegrator:
         self._event_iteration(t)
         self._enter_ct()
         self._read_states()
+
+
+class _DormandPrince:
+    """The explicit method: steps, FSAL derivative and event interpolation of DP5(4)."""
+    name = "dopri5"
+    exponent = 0.2  # the error estimate is O(h^5)
+    n_jac = 0
+
+    def __init__(self, me: ModelExchangeIntegrator):
+        self.me = me
+        self.K = me._K[:, :me.n]
+        self.detects_stiffness = me.solver in ("auto", "dopri5")
+
+    @property
+    def f0(self):
+        return self.K[0]
+
+    def start(self, t, x):
+        """f at the start point (t, x) of the next step."""
+        self.me._rhs(t, x, self.K[0])
+
+    def attempt(self, t, x, h):
+        return self.me._rk_step(t, x, h, self.K)
+
+    def accepted(self, t_new, x_new):
+        pass  # FSAL: K[6] = f(t_new, x_new), the FMU's last evaluation
+
+    def advance(self):
+        self.K[0] = self.K[6]
+
+    def interpolant(self, t, x, h, x_new):
+        """x(t + s) for the event search: a DP5 step of size s from (t, x)."""
+        me, K = self.me, self.K
+        K0 = K[0].copy()
+        Kl = np.empty_like(K)
+
+        def at(s):
+            Kl[0] = K0
+            xs, _ = me._rk_step(t, x, s, Kl)
+            return xs
+        return at
+
+
+class _Rosenbrock:
+    """The linearly implicit method for stiff FMUs (:mod:`cosim.fmu.rosenbrock`)."""
+    name = "rosenbrock"
+    exponent = ERROR_EXPONENT
+    detects_stiffness = False
+
+    def __init__(self, me: ModelExchangeIntegrator):
+        n = me.n
+        self.me = me
+        self.stepper = RosenbrockStep(me._rhs, n, me._nom[:n])
+        self.f0 = np.zeros(n)
+        self.f1 = np.zeros(n)
+
+    @property
+    def n_jac(self):
+        return self.stepper.n_jac
+
+    def start(self, t, x, f0=None):
+        """f at the start point (t, x) (``f0`` if the caller has it); a new Jacobian."""
+        if f0 is None:
+            self.me._rhs(t, x, self.f0)
+        else:
+            self.f0[:] = f0
+        self.stepper.new_point()
+
+    def attempt(self, t, x, h):
+        return self.stepper.step(t, x, h, self.f0)
+
+    def accepted(self, t_new, x_new):
+        self.me._rhs(t_new, x_new, self.f1)  # for the next step and the interpolant
+
+    def advance(self):
+        self.f0[:] = self.f1
+        self.stepper.new_point()
+
+    def interpolant(self, t, x, h, x_new):
+        """x(t + s) for the event search: the cubic Hermite interpolant of the step."""
+        f0, f1 = self.f0.copy(), self.f1.copy()
+        return lambda s: hermite(x, f0, x_new, f1, h, s)

@@ -1,0 +1,122 @@
+"""A linearly implicit (Rosenbrock) step for stiff Model Exchange FMUs: RODAS3.
+
+RODAS3 (Sandu, Verwer, Blom, Spee, Carmichael, Potra, "Benchmarking stiff ODE solvers
+for atmospheric chemistry problems II: Rosenbrock solvers", Atmos. Environ. 31 (1997)
+3459-3472, the method RODAS3 there) is a 4-stage Rosenbrock method of order 3 with an embedded method of order 2,
+L-stable (R(inf) = 0) and stiffly accurate. It is written in the transformed form of
+Hairer & Wanner, *Solving Ordinary Differential Equations II*, Sec. IV.7, Eq. (7.4'):
+with W = I / (h gamma) - J,
+
+    W k_i = f(t + alpha_i h, x + sum_j a_ij k_j) + sum_j (c_ij / h) k_j + h gamma_i df/dt,
+    x_new = x + sum_i m_i k_i,    error estimate = sum_i e_i k_i.
+
+The order conditions hold only for the exact Jacobian J = df/dx at the step's start
+(a Rosenbrock method is not a W-method): the Jacobian is evaluated once per start
+point, by forward differences of the FMU derivatives (one column per state, the
+perturbation scaled by the state nominal), and kept across rejected attempts from the
+same point, where it is still exact; df/dt likewise (non-autonomous FMUs: inputs held,
+time-dependent sources). tests/test_fmu_stiff.py checks the coefficients: order 3,
+R(-inf) = 0, |R(z)| <= 1 on the left half-plane. Linear algebra: LAPACK getrf/getrs through scipy.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from scipy.linalg import lapack
+
+__all__ = ["RosenbrockStep", "ERROR_EXPONENT", "hermite"]
+
+# RODAS3, transformed coefficients (Sandu et al. 1997): a_21 = alpha_2 = 0, so
+# stage 2 reuses f(t, x); m = (a_41, a_42, a_43, 1) (stiffly accurate); e = (0, 0, 0, 1).
+_GAMMA = 0.5
+_A31, _A41, _A43 = 2.0, 2.0, 1.0  # a_32 = a_42 = 0
+_C21, _C31, _C32, _C41, _C42, _C43 = 4.0, 1.0, -1.0, 1.0, -1.0, -8.0 / 3.0
+_GAMMA_T = (0.5, 1.5)  # gamma_1, gamma_2 (gamma_3 = gamma_4 = 0); alpha_3 = alpha_4 = 1
+#: the error estimate is O(h^3): step size factor (1 / err) ** (1/3)
+ERROR_EXPONENT = 1.0 / 3.0
+
+_SQRT_EPS = math.sqrt(np.finfo(float).eps)
+
+
+def hermite(x0, f0, x1, f1, h: float, s: float):
+    """Cubic Hermite interpolant at t0 + s of a step from (t0, x0) to (t0 + h, x1) with
+    derivatives f0, f1 (error O(h^4), the order of the RODAS3 local error)."""
+    th = s / h
+    th2 = th * th
+    h00 = 2 * th2 * th - 3 * th2 + 1
+    h10 = th2 * th - 2 * th2 + th
+    h01 = -2 * th2 * th + 3 * th2
+    h11 = th2 * th - th2
+    return h00 * x0 + h01 * x1 + h * (h10 * f0 + h11 * f1)
+
+
+class RosenbrockStep:
+    """RODAS3 steps of x' = f(t, x) for ``n`` states.
+
+    ``rhs(t, x, out)`` writes f(t, x) [state units per second] into ``out``;
+    ``nominal`` (array of n) scales the Jacobian's perturbations. Call
+    :meth:`new_point` whenever the start point (t, x) changes (accepted step, event):
+    the Jacobian is then evaluated on the next :meth:`step`.
+    """
+
+    def __init__(self, rhs, n: int, nominal: np.ndarray):
+        self.rhs = rhs
+        self.n = n
+        self.nominal = nominal
+        self.n_jac = 0  # Jacobian evaluations (each n + 1 derivative calls)
+        self._J = np.zeros((n, n))
+        self._ft = np.zeros(n)
+        self._fp = np.zeros(n)
+        self._f3 = np.zeros(n)
+        self._f4 = np.zeros(n)
+        self._fresh = False
+
+    def new_point(self) -> None:
+        self._fresh = False
+
+    def _jacobian(self, t: float, x: np.ndarray, f0: np.ndarray) -> None:
+        """J = df/dx by forward differences, column j with the step
+        sqrt(eps) * max(|x_j|, nominal_j); df/dt with sqrt(eps) * max(|t|, 1 s)."""
+        J, fp = self._J, self._fp
+        xp = x.copy()
+        for j in range(self.n):
+            d = _SQRT_EPS * max(abs(x[j]), self.nominal[j])
+            xp[j] = x[j] + d
+            d = xp[j] - x[j]  # the perturbation actually represented
+            self.rhs(t, xp, fp)
+            J[:, j] = (fp - f0) / d
+            xp[j] = x[j]
+        dt = _SQRT_EPS * max(abs(t), 1.0)
+        dt = (t + dt) - t
+        self.rhs(t + dt, x, fp)
+        self._ft[:] = (fp - f0) / dt
+        self.n_jac += 1
+        self._fresh = True
+
+    def step(self, t: float, x: np.ndarray, h: float, f0: np.ndarray):
+        """One RODAS3 step of h [s] from (t, x) with f0 = f(t, x); returns (x_new,
+        error vector). Non-finite values (a singular W, an overflow) come back as
+        non-finite x_new / error, for the caller to reject the step."""
+        if not self._fresh:
+            self._jacobian(t, x, f0)
+        W = -self._J
+        W.flat[:: self.n + 1] += 1.0 / (h * _GAMMA)  # the diagonal
+        lu, piv, info = lapack.dgetrf(W, overwrite_a=True)
+        if info != 0:  # exactly singular; non-finite entries show up in x_new
+            bad = np.full(self.n, math.nan)
+            return bad, bad
+        ft = self._ft
+
+        def solve(b):
+            return lapack.dgetrs(lu, piv, b)[0]
+
+        k1 = solve(f0 + (h * _GAMMA_T[0]) * ft)
+        k2 = solve(f0 + (_C21 / h) * k1 + (h * _GAMMA_T[1]) * ft)
+        x3 = x + _A31 * k1
+        self.rhs(t + h, x3, self._f3)
+        k3 = solve(self._f3 + (_C31 * k1 + _C32 * k2) / h)
+        x4 = x + _A41 * k1 + _A43 * k3
+        self.rhs(t + h, x4, self._f4)
+        k4 = solve(self._f4 + (_C41 * k1 + _C42 * k2 + _C43 * k3) / h)
+        return x4 + k4, k4
