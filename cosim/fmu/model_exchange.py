@@ -616,7 +616,7 @@ class _Rosenbrock:
     def __init__(self, me: ModelExchangeIntegrator):
         n = me.n
         self.me = me
-        self.stepper = RosenbrockStep(me._rhs, n, me._nom[:n])
+        self.stepper = RosenbrockStep(me._rhs, n, me._nom[:n], me.atol)
         self.f0 = np.zeros(n)
         self.f1 = np.zeros(n)
 

@@ -12,9 +12,14 @@ with W = I / (h gamma) - J,
 
 The order conditions hold only for the exact Jacobian J = df/dx at the step's start
 (a Rosenbrock method is not a W-method): the Jacobian is evaluated once per start
-point, by forward differences of the FMU derivatives (one column per state, the
-perturbation scaled by the state nominal), and kept across rejected attempts from the
-same point, where it is still exact; df/dt likewise (non-autonomous FMUs: inputs held,
+point, by forward differences of the FMU derivatives (one column per state), and kept
+across rejected attempts from the same point, where it is still exact. The
+perturbation of state j is sqrt(eps) * max(|x_j|, atol * nominal_j): relative to the
+state, and, for a state near zero, to its absolute tolerance (the scale below which it
+is insignificant; as MATLAB's numjac thresholds). Scaling by the nominal alone is not
+enough: Robertson's y2 falls to 1e-10 against its nominal 1e-2, the perturbation
+would exceed the state, and the O(delta) error of the quadratic term would shift the
+slow eigenvalue (a near-cancellation in det J) by 100 %; df/dt likewise (non-autonomous FMUs: inputs held,
 time-dependent sources). tests/test_fmu_stiff.py checks the coefficients: order 3,
 R(-inf) = 0, |R(z)| <= 1 on the left half-plane. Linear algebra: LAPACK getrf/getrs through scipy.
 """
@@ -55,15 +60,17 @@ class RosenbrockStep:
     """RODAS3 steps of x' = f(t, x) for ``n`` states.
 
     ``rhs(t, x, out)`` writes f(t, x) [state units per second] into ``out``;
-    ``nominal`` (array of n) scales the Jacobian's perturbations. Call
+    ``nominal`` (array of n, read at each Jacobian) times ``atol`` is the floor of the
+    Jacobian's perturbations (see the module docstring). Call
     :meth:`new_point` whenever the start point (t, x) changes (accepted step, event):
     the Jacobian is then evaluated on the next :meth:`step`.
     """
 
-    def __init__(self, rhs, n: int, nominal: np.ndarray):
+    def __init__(self, rhs, n: int, nominal: np.ndarray, atol: float):
         self.rhs = rhs
         self.n = n
         self.nominal = nominal
+        self.atol = atol
         self.n_jac = 0  # Jacobian evaluations (each n + 1 derivative calls)
         self._J = np.zeros((n, n))
         self._ft = np.zeros(n)
@@ -77,11 +84,12 @@ class RosenbrockStep:
 
     def _jacobian(self, t: float, x: np.ndarray, f0: np.ndarray) -> None:
         """J = df/dx by forward differences, column j with the step
-        sqrt(eps) * max(|x_j|, nominal_j); df/dt with sqrt(eps) * max(|t|, 1 s)."""
+        sqrt(eps) * max(|x_j|, atol * nominal_j) (and sqrt(eps) for a zero floor);
+        df/dt with sqrt(eps) * max(|t|, 1 s)."""
         J, fp = self._J, self._fp
         xp = x.copy()
         for j in range(self.n):
-            d = _SQRT_EPS * max(abs(x[j]), self.nominal[j])
+            d = _SQRT_EPS * (max(abs(x[j]), self.atol * self.nominal[j]) or 1.0)
             xp[j] = x[j] + d
             d = xp[j] - x[j]  # the perturbation actually represented
             self.rhs(t, xp, fp)
