@@ -7,8 +7,8 @@ step. Stiff FMUs (``solver="auto"``, the default): when Hairer's stiffness test 
 DOPRI5 fires, the integration continues with the L-stable Rosenbrock method RODAS3 of
 :mod:`cosim.fmu.rosenbrock` (``solver="dopri5"`` / ``"rosenbrock"`` force one method).
 Both methods share the step loop and the event handling below; the event search uses
-the method's own solution inside the step (a DP5 step of the shortened size, or the
-cubic Hermite interpolant of the RODAS3 step). Events:
+the method's own solution inside the step (a DP5 or RODAS3 step of the shortened
+size, so the state at the event is as accurate as any step). Events:
 
 * state events: a sign change of an event indicator over an accepted step (or, for an
   FMU without continuous states, between two checks ``max_step`` apart) is located by
@@ -43,7 +43,7 @@ import numpy as np
 
 from ..errors import FmuError, FmuTerminate
 from .binding import FmiBinding
-from .rosenbrock import ERROR_EXPONENT, RosenbrockStep, hermite
+from .rosenbrock import ERROR_EXPONENT, RosenbrockStep
 from .variables import status_name
 
 log = logging.getLogger("cosim.fmu")
@@ -616,7 +616,7 @@ class _Rosenbrock:
     def __init__(self, me: ModelExchangeIntegrator):
         n = me.n
         self.me = me
-        self.stepper = RosenbrockStep(me._rhs, n, me._nom[:n], me.atol)
+        self.stepper = RosenbrockStep(me._rhs, n, me._nom[:n], me.rtol, me.atol)
         self.f0 = np.zeros(n)
         self.f1 = np.zeros(n)
 
@@ -643,6 +643,10 @@ class _Rosenbrock:
         self.stepper.new_point()
 
     def interpolant(self, t, x, h, x_new):
-        """x(t + s) for the event search: the cubic Hermite interpolant of the step."""
-        f0, f1 = self.f0.copy(), self.f1.copy()
-        return lambda s: hermite(x, f0, x_new, f1, h, s)
+        """x(t + s) for the event search: a RODAS3 step of size s from (t, x), with the
+        Jacobian of (t, x) (still the current one). A cubic Hermite interpolant of the
+        step would be cheaper but its O(h^4) error, at the long steps of a stiff
+        problem, enters the solution at every event (Robertson: 13 rtol instead of 2)."""
+        f0 = self.f0.copy()
+        step = self.stepper.step
+        return lambda s: step(t, x, s, f0)[0]

@@ -14,12 +14,16 @@ The order conditions hold only for the exact Jacobian J = df/dx at the step's st
 (a Rosenbrock method is not a W-method): the Jacobian is evaluated once per start
 point, by forward differences of the FMU derivatives (one column per state), and kept
 across rejected attempts from the same point, where it is still exact. The
-perturbation of state j is sqrt(eps) * max(|x_j|, atol * nominal_j): relative to the
-state, and, for a state near zero, to its absolute tolerance (the scale below which it
-is insignificant; as MATLAB's numjac thresholds). Scaling by the nominal alone is not
-enough: Robertson's y2 falls to 1e-10 against its nominal 1e-2, the perturbation
-would exceed the state, and the O(delta) error of the quadratic term would shift the
-slow eigenvalue (a near-cancellation in det J) by 100 %; df/dt likewise (non-autonomous FMUs: inputs held,
+perturbation of state j is the increment of SUNDIALS CVODE's difference-quotient
+Jacobian (Hindmarsh et al., CVODE documentation, "difference quotient Jacobian
+approximation"): max(sqrt(eps) |x_j|, min_inc * s_j), with s_j = rtol |x_j| + atol
+nominal_j the state's error scale and min_inc = 1000 |h| eps n ||f||_s: relative to
+the state, and, for a state near zero, just large enough that the rounding error of
+f makes a Jacobian error far below 1 / h, the scale W is sensitive to. A perturbation
+scaled by the nominal alone is not enough: Robertson's y2 falls to 1e-10 against its
+nominal 1e-2, the perturbation would exceed the state, and the O(delta) error of the
+quadratic term would shift the slow eigenvalue (a near-cancellation in det J) by
+100 %; df/dt likewise (non-autonomous FMUs: inputs held,
 time-dependent sources). tests/test_fmu_stiff.py checks the coefficients: order 3,
 R(-inf) = 0, |R(z)| <= 1 on the left half-plane. Linear algebra: LAPACK getrf/getrs through scipy.
 """
@@ -30,7 +34,7 @@ import math
 import numpy as np
 from scipy.linalg import lapack
 
-__all__ = ["RosenbrockStep", "ERROR_EXPONENT", "hermite"]
+__all__ = ["RosenbrockStep", "ERROR_EXPONENT"]
 
 # RODAS3, transformed coefficients (Sandu et al. 1997): a_21 = alpha_2 = 0, so
 # stage 2 reuses f(t, x); m = (a_41, a_42, a_43, 1) (stiffly accurate); e = (0, 0, 0, 1).
@@ -41,36 +45,26 @@ _GAMMA_T = (0.5, 1.5)  # gamma_1, gamma_2 (gamma_3 = gamma_4 = 0); alpha_3 = alp
 #: the error estimate is O(h^3): step size factor (1 / err) ** (1/3)
 ERROR_EXPONENT = 1.0 / 3.0
 
-_SQRT_EPS = math.sqrt(np.finfo(float).eps)
-
-
-def hermite(x0, f0, x1, f1, h: float, s: float):
-    """Cubic Hermite interpolant at t0 + s of a step from (t0, x0) to (t0 + h, x1) with
-    derivatives f0, f1 (error O(h^4), the order of the RODAS3 local error)."""
-    th = s / h
-    th2 = th * th
-    h00 = 2 * th2 * th - 3 * th2 + 1
-    h10 = th2 * th - 2 * th2 + th
-    h01 = -2 * th2 * th + 3 * th2
-    h11 = th2 * th - th2
-    return h00 * x0 + h01 * x1 + h * (h10 * f0 + h11 * f1)
+_EPS = float(np.finfo(float).eps)
+_SQRT_EPS = math.sqrt(_EPS)
 
 
 class RosenbrockStep:
     """RODAS3 steps of x' = f(t, x) for ``n`` states.
 
     ``rhs(t, x, out)`` writes f(t, x) [state units per second] into ``out``;
-    ``nominal`` (array of n, read at each Jacobian) times ``atol`` is the floor of the
-    Jacobian's perturbations (see the module docstring). Call
+    ``rtol``, ``atol`` and ``nominal`` (array of n, read at each Jacobian: atol times
+    nominal is each state's absolute tolerance) scale the Jacobian's perturbations
+    (see the module docstring). Call
     :meth:`new_point` whenever the start point (t, x) changes (accepted step, event):
     the Jacobian is then evaluated on the next :meth:`step`.
     """
 
-    def __init__(self, rhs, n: int, nominal: np.ndarray, atol: float):
+    def __init__(self, rhs, n: int, nominal: np.ndarray, rtol: float, atol: float):
         self.rhs = rhs
         self.n = n
         self.nominal = nominal
-        self.atol = atol
+        self.rtol, self.atol = rtol, atol
         self.n_jac = 0  # Jacobian evaluations (each n + 1 derivative calls)
         self._J = np.zeros((n, n))
         self._ft = np.zeros(n)
@@ -82,14 +76,16 @@ class RosenbrockStep:
     def new_point(self) -> None:
         self._fresh = False
 
-    def _jacobian(self, t: float, x: np.ndarray, f0: np.ndarray) -> None:
-        """J = df/dx by forward differences, column j with the step
-        sqrt(eps) * max(|x_j|, atol * nominal_j) (and sqrt(eps) for a zero floor);
-        df/dt with sqrt(eps) * max(|t|, 1 s)."""
+    def _jacobian(self, t: float, x: np.ndarray, f0: np.ndarray, h: float) -> None:
+        """J = df/dx by forward differences (increments: module docstring), df/dt
+        with the step sqrt(eps) * max(|t|, 1 s)."""
         J, fp = self._J, self._fp
+        scale = self.rtol * np.abs(x) + self.atol * self.nominal
+        fnorm = math.sqrt(float(np.mean((f0 / scale) ** 2))) if np.all(scale > 0) else 0.0
+        min_inc = 1000.0 * abs(h) * _EPS * self.n * fnorm if fnorm > 0 else 1.0
         xp = x.copy()
         for j in range(self.n):
-            d = _SQRT_EPS * (max(abs(x[j]), self.atol * self.nominal[j]) or 1.0)
+            d = max(_SQRT_EPS * abs(x[j]), min_inc * scale[j]) or _SQRT_EPS * self.nominal[j]
             xp[j] = x[j] + d
             d = xp[j] - x[j]  # the perturbation actually represented
             self.rhs(t, xp, fp)
@@ -107,7 +103,7 @@ class RosenbrockStep:
         error vector). Non-finite values (a singular W, an overflow) come back as
         non-finite x_new / error, for the caller to reject the step."""
         if not self._fresh:
-            self._jacobian(t, x, f0)
+            self._jacobian(t, x, f0, h)
         W = -self._J
         W.flat[:: self.n + 1] += 1.0 / (h * _GAMMA)  # the diagonal
         lu, piv, info = lapack.dgetrf(W, overwrite_a=True)

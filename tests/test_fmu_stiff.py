@@ -1,0 +1,426 @@
+"""Stiff Model Exchange FMUs: the RODAS3 Rosenbrock method (cosim/fmu/rosenbrock.py),
+the automatic change to it (Hairer's DOPRI5 stiffness test) and the refusal of a
+stiff FMU under solver="dopri5".
+
+References are independent of the code under test: scipy's Radau at rtol 1e-10 on
+Robertson's equations, closed-form solutions of a stiff test FMU compiled here, and
+the stability function / convergence order of the method on scalar problems."""
+from __future__ import annotations
+
+import logging
+import math
+import os
+import subprocess
+import time
+import zipfile
+
+import fmpy
+import numpy as np
+import pytest
+from scipy.integrate import solve_ivp
+from scipy.optimize import brentq
+
+from cosim import archive
+from cosim.exchange.conformance import experiment_of
+from cosim.blocks import Signal
+from cosim.fmu import FmuBlock
+from cosim.fmu.rosenbrock import RosenbrockStep
+from cosim.master import FmuError, System
+from tests.corpus.shared import CORPUS, corpus
+
+ROBERTS = ("reference-fmus", "fmi3", "Roberts.fmu")
+
+
+# ---- the method on its own ------------------------------------------------------------------
+def _scalar_step(z: complex) -> complex:
+    """One RODAS3 step of h = 1 s on y' = z y from y = 1: the stability function R(z),
+    with y = u + i v as the real linear system u' = a u - b v, v' = b u + a v."""
+    a, b = z.real, z.imag
+
+    def rhs(t, x, out):
+        out[0] = a * x[0] - b * x[1]
+        out[1] = b * x[0] + a * x[1]
+    st = RosenbrockStep(rhs, 2, np.ones(2), 1e-6, 1e-9)
+    x, f0 = np.array([1.0, 0.0]), np.zeros(2)
+    rhs(0.0, x, f0)
+    x_new, _ = st.step(0.0, x, 1.0, f0)
+    return complex(x_new[0], x_new[1])
+
+
+def test_rodas3_is_l_stable():
+    """|R(z)| <= 1 on the closed left half-plane (A-stable) and R(z) -> 0 as z -> -inf
+    (L-stable: stiff components are damped, not reflected)."""
+    worst = max(abs(_scalar_step(complex(a, b)))
+                for a in np.linspace(-200.0, 0.0, 41) for b in np.linspace(-200.0, 200.0, 41))
+    assert worst <= 1.0 + 1e-12
+    assert abs(_scalar_step(-1e12)) < 1e-10
+    assert abs(_scalar_step(1e6j)) < 1e-5  # along the imaginary axis too
+
+
+def test_rodas3_converges_with_order_three_on_a_nonautonomous_problem():
+    """x1' = -x1^2 + cos(t) x2, x2' = -x2 + sin(3t): the time-derivative terms and the
+    finite-difference Jacobian included, the global error falls by 2^3 per halving."""
+    def rhs(t, x, out):
+        out[0] = -x[0] ** 2 + math.cos(t) * x[1]
+        out[1] = -x[1] + math.sin(3 * t)
+    ref = solve_ivp(lambda t, x: [-x[0] ** 2 + math.cos(t) * x[1], -x[1] + math.sin(3 * t)],
+                    (0.0, 1.0), [1.0, 0.5], method="DOP853", rtol=1e-13, atol=1e-14).y[:, -1]
+    errs = []
+    for n in (10, 20, 40):
+        st = RosenbrockStep(rhs, 2, np.ones(2), 1e-10, 1e-12)
+        x, h, f0 = np.array([1.0, 0.5]), 1.0 / n, np.zeros(2)
+        for i in range(n):
+            rhs(i * h, x, f0)
+            st.new_point()
+            x, _ = st.step(i * h, x, h, f0)
+        errs.append(np.max(np.abs(x - ref)))
+    ratios = [errs[i] / errs[i + 1] for i in range(2)]
+    assert all(6.5 < r < 9.5 for r in ratios), ratios  # 2^3 = 8
+
+
+# ---- Roberts.fmu (Reference FMUs, FMI 3) over its DefaultExperiment -----------------------------
+def _robertson_radau(t_eval):
+    def f(t, y):
+        return [-0.04 * y[0] + 1e4 * y[1] * y[2], 0.04 * y[0] - 1e4 * y[1] * y[2] - 3e7 * y[1] ** 2,
+                3e7 * y[1] ** 2]
+
+    def g1(t, y):  # the FMU's event indicators: y1 - 1e-4, y3 - 0.01
+        return y[0] - 1e-4
+
+    def g2(t, y):
+        return y[2] - 0.01
+    return solve_ivp(f, (t_eval[0], t_eval[-1]), [1.0, 0.0, 0.0], method="Radau", rtol=1e-10,
+                     atol=1e-14, t_eval=t_eval, events=(g1, g2))
+
+
+def _roberts_run(rtol, h=1e6, solver="auto"):
+    path = corpus(*ROBERTS)
+    md = archive.read_model_description(path)
+    t0, t1, _ = experiment_of(md)
+    assert (t0, t1) == (1e-5, 1e8)
+    start = {v.name: float(v.start) for v in md.modelVariables if v.name in ("y1", "y2", "y3")}
+    assert start == {"y1": 1.0, "y2": 0.0, "y3": 0.0}  # the initial values of the reference
+    s = System(h, start_time=t0)
+    blk = s.add(FmuBlock("rob", path, interface="me", rtol=rtol, solver=solver))
+    c = time.process_time()
+    r = s.run(t1)
+    return r, blk, time.process_time() - c
+
+
+@pytest.mark.parametrize("rtol", [1e-6, 1e-8])
+def test_roberts_over_its_default_horizon_matches_radau(rtol, caplog):
+    with caplog.at_level(logging.INFO, logger="cosim.fmu"):
+        r, blk, cpu = _roberts_run(rtol)
+    assert r.stop is None and r.time[-1] == pytest.approx(1e8)
+    ref = _robertson_radau(np.asarray(r.time))
+    # a modest CPU time: 0.04 s here at rtol 1e-6 (DOPRI5 alone: about 7e10 steps)
+    assert cpu < 5.0 and blk.n_steps < 20_000
+    # the switch: once, early, logged with the FMU and the time
+    assert blk.stiff_at is not None and blk.stiff_at < 1.0
+    assert sum("stiff at t" in m and "rob" in m for m in caplog.messages) == 1
+    assert blk.n_jac > 0
+    # the global error stays within a few rtol relative to each component, over 13
+    # decades of time and 5 decades of decay of y1 (measured: 1.6 rtol / 2.4 rtol)
+    for i, name in enumerate(("y1", "y2", "y3")):
+        y, yr = r[f"rob.{name}"], ref.y[i]
+        ok = yr > 0
+        rel = np.max(np.abs(y[ok] - yr[ok]) / yr[ok])
+        assert rel <= 10 * rtol, (name, rel)
+    # mass: y1 + y2 + y3 = 1 (the FMU computes y3 from it, Radau integrates y3 and
+    # keeps it to its own rtol; the check is that the outputs are one consistent state)
+    total = r["rob.y1"] + r["rob.y2"] + r["rob.y3"]
+    assert np.max(np.abs(total - 1.0)) <= 10 * rtol
+    assert np.max(np.abs(ref.y.sum(axis=0) - 1.0)) <= 1e-9
+    # the two state events (y3 rises through 0.01, y1 decays through 1e-4) where Radau
+    # finds them: a time error of (state error) / (slope)
+    te1, te2 = ref.t_events[1][0], ref.t_events[0][0]
+    assert blk.n_state_events == 2
+    assert blk.event_times[0] == pytest.approx(te1, rel=100 * rtol)
+    assert blk.event_times[1] == pytest.approx(te2, rel=100 * rtol)
+
+
+def test_roberts_with_rosenbrock_from_the_start_agrees_with_auto():
+    ra, _, _ = _roberts_run(1e-6)
+    rr, blk, _ = _roberts_run(1e-6, solver="rosenbrock")
+    # one Jacobian per start point: each accepted step, and the restarts after events
+    assert blk.stiff_at is None and blk.n_steps <= blk.n_jac <= blk.n_steps + blk.n_rejected + 110
+    for n in ("rob.y1", "rob.y2"):
+        assert np.max(np.abs(rr[n] - ra[n]) / np.maximum(np.abs(ra[n]), 1e-300)) < 2e-5
+
+
+def test_dopri5_forced_on_roberts_is_refused_clearly_and_works_over_a_short_horizon(caplog):
+    path = corpus(*ROBERTS)
+    s = System(1e6, start_time=1e-5)
+    s.add(FmuBlock("rob", path, interface="me", solver="dopri5"))
+    c = time.process_time()
+    with pytest.raises(FmuError, match=r"stiff at t = 0\.0\d+ s: with solver='dopri5' the step is "
+                                       r"held to about .* s by stability .* use solver='auto'") as ei:
+        s.run(1e8)
+    assert time.process_time() - c < 2.0  # refused after tens of steps, not a hang
+    assert ei.value.block == "rob" and len(ei.value.result) == 1  # the row at t0 is kept
+    # over a short horizon it runs (warning once) and matches Radau
+    s = System(0.1, start_time=1e-5)
+    blk = s.add(FmuBlock("rob", path, interface="me", solver="dopri5", rtol=1e-8))
+    with caplog.at_level(logging.WARNING, logger="cosim.fmu"):
+        r = s.run(1e-5 + 1.0)
+    assert sum("solver='dopri5' keeps the explicit method" in m for m in caplog.messages) == 1
+    assert blk.n_jac == 0 and blk.stiff_at is not None
+    ref = _robertson_radau(np.asarray(r.time))
+    assert np.max(np.abs(r["rob.y1"] - ref.y[0])) < 1e-7
+
+
+def test_an_unknown_solver_is_refused_naming_the_choices():
+    with pytest.raises(ValueError, match=r"FmuBlock 'rob': solver must be one of 'auto', 'dopri5', "
+                                         r"'rosenbrock', got 'radau'"):
+        FmuBlock("rob", corpus(*ROBERTS), interface="me", solver="radau")
+
+
+# ---- a stiff, non-autonomous test FMU with a state event (compiled here) ------------------------
+STIFF_C = r"""/* FMI 2.0 ME test model "Stiff": Prothero-Robinson x1' = -k (x1 - cos t) - sin t
+ * (exact x1 = cos t + (x10 - 1) exp(-k t)) driving x2' = -x2 + x1; event indicator
+ * x2 - thr, each crossing counts. */
+#include <math.h>
+#include <stdlib.h>
+#include <string.h>
+#include "fmi2Functions.h"
+
+enum { VR_K = 0, VR_X10, VR_THR, VR_X1, VR_X2, VR_COUNT, VR_DX1, VR_DX2, NVR };
+typedef struct { double v[NVR]; double time; int above; } Inst;
+
+static void eval(Inst *s) {
+    double t = s->time;
+    s->v[VR_DX1] = -s->v[VR_K] * (s->v[VR_X1] - cos(t)) - sin(t);
+    s->v[VR_DX2] = -s->v[VR_X2] + s->v[VR_X1];
+}
+const char *fmi2GetTypesPlatform(void) { return fmi2TypesPlatform; }
+const char *fmi2GetVersion(void) { return fmi2Version; }
+fmi2Status fmi2SetDebugLogging(fmi2Component c, fmi2Boolean on, size_t n, const fmi2String cat[]) { return fmi2OK; }
+fmi2Component fmi2Instantiate(fmi2String name, fmi2Type type, fmi2String guid, fmi2String res,
+                              const fmi2CallbackFunctions *cb, fmi2Boolean vis, fmi2Boolean log) {
+    Inst *s = calloc(1, sizeof(Inst));
+    s->v[VR_K] = 1e6; s->v[VR_X10] = 1.0; s->v[VR_THR] = 0.5;
+    return s;
+}
+void fmi2FreeInstance(fmi2Component c) { free(c); }
+fmi2Status fmi2SetupExperiment(fmi2Component c, fmi2Boolean td, fmi2Real tol, fmi2Real t0, fmi2Boolean sd, fmi2Real t1) {
+    ((Inst *)c)->time = t0; return fmi2OK;
+}
+fmi2Status fmi2EnterInitializationMode(fmi2Component c) { return fmi2OK; }
+fmi2Status fmi2ExitInitializationMode(fmi2Component c) {
+    Inst *s = c;
+    s->v[VR_X1] = s->v[VR_X10]; s->v[VR_X2] = 0; s->v[VR_COUNT] = 0;
+    s->above = s->v[VR_X2] > s->v[VR_THR];
+    eval(s); return fmi2OK;
+}
+fmi2Status fmi2Terminate(fmi2Component c) { return fmi2OK; }
+fmi2Status fmi2Reset(fmi2Component c) { return fmi2OK; }
+fmi2Status fmi2GetReal(fmi2Component c, const fmi2ValueReference vr[], size_t n, fmi2Real value[]) {
+    Inst *s = c; eval(s);
+    for (size_t i = 0; i < n; i++) { if (vr[i] >= NVR) return fmi2Error; value[i] = s->v[vr[i]]; }
+    return fmi2OK;
+}
+fmi2Status fmi2SetReal(fmi2Component c, const fmi2ValueReference vr[], size_t n, const fmi2Real value[]) {
+    Inst *s = c;
+    for (size_t i = 0; i < n; i++) { if (vr[i] > VR_THR) return fmi2Error; s->v[vr[i]] = value[i]; }
+    return fmi2OK;
+}
+fmi2Status fmi2GetInteger(fmi2Component c, const fmi2ValueReference vr[], size_t n, fmi2Integer v[]) { return n ? fmi2Error : fmi2OK; }
+fmi2Status fmi2GetBoolean(fmi2Component c, const fmi2ValueReference vr[], size_t n, fmi2Boolean v[]) { return n ? fmi2Error : fmi2OK; }
+fmi2Status fmi2GetString(fmi2Component c, const fmi2ValueReference vr[], size_t n, fmi2String v[]) { return n ? fmi2Error : fmi2OK; }
+fmi2Status fmi2SetInteger(fmi2Component c, const fmi2ValueReference vr[], size_t n, const fmi2Integer v[]) { return n ? fmi2Error : fmi2OK; }
+fmi2Status fmi2SetBoolean(fmi2Component c, const fmi2ValueReference vr[], size_t n, const fmi2Boolean v[]) { return n ? fmi2Error : fmi2OK; }
+fmi2Status fmi2SetString(fmi2Component c, const fmi2ValueReference vr[], size_t n, const fmi2String v[]) { return n ? fmi2Error : fmi2OK; }
+fmi2Status fmi2GetFMUstate(fmi2Component c, fmi2FMUstate *st) { return fmi2Error; }
+fmi2Status fmi2SetFMUstate(fmi2Component c, fmi2FMUstate st) { return fmi2Error; }
+fmi2Status fmi2FreeFMUstate(fmi2Component c, fmi2FMUstate *st) { return fmi2Error; }
+fmi2Status fmi2SerializedFMUstateSize(fmi2Component c, fmi2FMUstate st, size_t *n) { return fmi2Error; }
+fmi2Status fmi2SerializeFMUstate(fmi2Component c, fmi2FMUstate st, fmi2Byte b[], size_t n) { return fmi2Error; }
+fmi2Status fmi2DeSerializeFMUstate(fmi2Component c, const fmi2Byte b[], size_t n, fmi2FMUstate *st) { return fmi2Error; }
+fmi2Status fmi2GetDirectionalDerivative(fmi2Component c, const fmi2ValueReference u[], size_t nu, const fmi2ValueReference z[], size_t nz, const fmi2Real dv[], fmi2Real dz[]) { return fmi2Error; }
+fmi2Status fmi2EnterEventMode(fmi2Component c) { return fmi2OK; }
+fmi2Status fmi2NewDiscreteStates(fmi2Component c, fmi2EventInfo *e) {
+    Inst *s = c;
+    int above = s->v[VR_X2] > s->v[VR_THR];
+    memset(e, 0, sizeof(*e));
+    if (above != s->above) s->v[VR_COUNT] += 1;
+    s->above = above;
+    return fmi2OK;
+}
+fmi2Status fmi2EnterContinuousTimeMode(fmi2Component c) { return fmi2OK; }
+fmi2Status fmi2CompletedIntegratorStep(fmi2Component c, fmi2Boolean nosp, fmi2Boolean *enter, fmi2Boolean *term) {
+    *enter = fmi2False; *term = fmi2False; return fmi2OK;
+}
+fmi2Status fmi2SetTime(fmi2Component c, fmi2Real t) { ((Inst *)c)->time = t; return fmi2OK; }
+fmi2Status fmi2SetContinuousStates(fmi2Component c, const fmi2Real x[], size_t nx) {
+    Inst *s = c; s->v[VR_X1] = x[0]; s->v[VR_X2] = x[1]; return fmi2OK;
+}
+fmi2Status fmi2GetDerivatives(fmi2Component c, fmi2Real dx[], size_t nx) {
+    Inst *s = c; eval(s); dx[0] = s->v[VR_DX1]; dx[1] = s->v[VR_DX2]; return fmi2OK;
+}
+fmi2Status fmi2GetEventIndicators(fmi2Component c, fmi2Real z[], size_t nz) {
+    Inst *s = c; z[0] = s->v[VR_X2] - s->v[VR_THR]; return fmi2OK;
+}
+fmi2Status fmi2GetContinuousStates(fmi2Component c, fmi2Real x[], size_t nx) {
+    Inst *s = c; x[0] = s->v[VR_X1]; x[1] = s->v[VR_X2]; return fmi2OK;
+}
+fmi2Status fmi2GetNominalsOfContinuousStates(fmi2Component c, fmi2Real x[], size_t nx) { x[0] = x[1] = 1.0; return fmi2OK; }
+"""
+
+STIFF_MD = r"""<?xml version="1.0" encoding="UTF-8"?>
+<fmiModelDescription fmiVersion="2.0" modelName="Stiff" guid="{stiff-test-0001}" numberOfEventIndicators="1">
+  <ModelExchange modelIdentifier="Stiff"/>
+  <ModelVariables>
+    <ScalarVariable name="k" valueReference="0" causality="parameter" variability="fixed"><Real start="1e6"/></ScalarVariable>
+    <ScalarVariable name="x10" valueReference="1" causality="parameter" variability="fixed"><Real start="1"/></ScalarVariable>
+    <ScalarVariable name="thr" valueReference="2" causality="parameter" variability="fixed"><Real start="0.5"/></ScalarVariable>
+    <ScalarVariable name="x1" valueReference="3" causality="output" variability="continuous" initial="calculated"><Real/></ScalarVariable>
+    <ScalarVariable name="x2" valueReference="4" causality="output" variability="continuous" initial="calculated"><Real/></ScalarVariable>
+    <ScalarVariable name="count" valueReference="5" causality="output" variability="discrete" initial="calculated"><Real/></ScalarVariable>
+    <ScalarVariable name="der(x1)" valueReference="6" causality="local" variability="continuous" initial="calculated"><Real derivative="4"/></ScalarVariable>
+    <ScalarVariable name="der(x2)" valueReference="7" causality="local" variability="continuous" initial="calculated"><Real derivative="5"/></ScalarVariable>
+  </ModelVariables>
+  <ModelStructure>
+    <Outputs>
+      <Unknown index="4" dependencies=""/>
+      <Unknown index="5" dependencies=""/>
+      <Unknown index="6" dependencies=""/>
+    </Outputs>
+    <Derivatives>
+      <Unknown index="7" dependencies="4"/>
+      <Unknown index="8" dependencies="4 5"/>
+    </Derivatives>
+    <InitialUnknowns>
+      <Unknown index="4"/>
+      <Unknown index="5"/>
+      <Unknown index="6"/>
+      <Unknown index="7"/>
+      <Unknown index="8"/>
+    </InitialUnknowns>
+  </ModelStructure>
+</fmiModelDescription>
+"""
+
+
+@pytest.fixture(scope="module")
+def stiff_fmu(tmp_path_factory):
+    d = tmp_path_factory.mktemp("stiff")
+    (d / "stiff.c").write_text(STIFF_C)
+    binary = d / "binaries" / "linux64"
+    binary.mkdir(parents=True)
+    inc = os.path.join(os.path.dirname(fmpy.__file__), "c-code")
+    subprocess.run(["cc", "-shared", "-fPIC", "-O2", f"-I{inc}", str(d / "stiff.c"), "-o",
+                    str(binary / "Stiff.so"), "-lm"], check=True)
+    fmu = d / "Stiff.fmu"
+    with zipfile.ZipFile(fmu, "w") as z:
+        z.writestr("modelDescription.xml", STIFF_MD)
+        z.write(binary / "Stiff.so", "binaries/linux64/Stiff.so")
+    return str(fmu)
+
+
+def _stiff_exact(t, k, x10):
+    """x1 = cos t + c e^{-kt}; x2' + x2 = x1, x2(0) = 0 (c = x10 - 1)."""
+    c = x10 - 1.0
+    x1 = np.cos(t) + c * np.exp(-k * t)
+    x2 = (np.cos(t) + np.sin(t)) / 2 - np.exp(-t) / 2 + c * (np.exp(-k * t) - np.exp(-t)) / (1 - k)
+    return x1, x2
+
+
+@pytest.mark.parametrize("x10", [1.0, 3.0])  # on the slow manifold / with a 1 us transient
+def test_stiff_fmu_switches_to_rosenbrock_and_matches_the_closed_form(stiff_fmu, x10, caplog):
+    k, rtol = 1e6, 1e-6
+    s = System(0.1)
+    blk = s.add(FmuBlock("stiff", stiff_fmu, interface="me", start={"x10": x10}, rtol=rtol))
+    with caplog.at_level(logging.INFO, logger="cosim.fmu"):
+        r = s.run(10.0)
+    assert blk.stiff_at is not None and blk.stiff_at < 1e-3
+    assert any("stiff: the FMU is stiff at t" in m for m in caplog.messages)
+    x1, x2 = _stiff_exact(np.asarray(r.time), k, x10)
+    # DOPRI5 at h <= 3.3/k would need 3e7 steps; this takes a few hundred
+    assert blk.n_steps < 2000
+    assert np.max(np.abs(r["stiff.x1"] - x1)) < 10 * rtol
+    assert np.max(np.abs(r["stiff.x2"] - x2)) < 10 * rtol
+    # the state events x2 = 0.5 where the closed form crosses
+    f = lambda t: _stiff_exact(t, k, x10)[1] - 0.5  # noqa: E731
+    grid = np.linspace(1e-3, 10.0, 2001)
+    sign = np.sign(f(grid))
+    roots = [brentq(f, grid[i], grid[i + 1], xtol=1e-14) for i in np.nonzero(np.diff(sign))[0]]
+    assert len(roots) == 4 and blk.n_state_events == 4  # two periods of the slow response
+    assert blk.event_times == pytest.approx(roots, abs=1e-5)
+    assert r["stiff.count"][-1] == 4.0
+
+
+def test_stiff_fmu_under_dopri5_is_refused_with_the_partial_result(stiff_fmu):
+    s = System(10.0)  # one communication step: 3e6 stability-held steps would be needed
+    s.add(FmuBlock("stiff", stiff_fmu, interface="me", solver="dopri5"))
+    c = time.process_time()
+    with pytest.raises(FmuError, match=r"stiff at t = .* with solver='dopri5'.* more than the limit "
+                                       r"of 1e6 per communication step") as ei:
+        s.run(20.0)
+    assert time.process_time() - c < 2.0
+    assert ei.value.time < 1e-3 and ei.value.result.time[-1] == 0.0
+
+
+def test_rosenbrock_on_a_non_stiff_fmu_matches_the_closed_form():
+    """Dahlquist x' = -k x (Reference FMU): x = exp(-k t), the method alone at rtol 1e-8."""
+    path = corpus("reference-fmus", "fmi2", "Dahlquist.fmu")
+    s = System(0.1)
+    blk = s.add(FmuBlock("d", path, interface="me", solver="rosenbrock", rtol=1e-8, atol=1e-12))
+    r = s.run(10.0)
+    k = float(next(v.start for v in archive.read_model_description(path).modelVariables
+                   if v.name == "k"))
+    assert np.max(np.abs(r["d.x"] - np.exp(-k * r.time))) < 10 * 1e-8
+    assert blk.n_jac >= blk.n_steps > 0  # a Jacobian per accepted step (plus rejections)
+
+
+@pytest.mark.parametrize("fmi", ["fmi2", "fmi3"])
+def test_rosenbrock_locates_the_bounces_of_the_bouncing_ball(fmi):
+    """State events located on RODAS3 steps of the shortened size (third order: exact
+    for the ball's parabola), so the bounces are at the analytic times."""
+    from tests.test_conformance_corpus import _bouncing_ball_times
+    path = corpus("reference-fmus", fmi, "BouncingBall.fmu")
+    md = archive.read_model_description(path)
+    t0, t1, h = experiment_of(md)
+    s = System(h, start_time=t0)
+    blk = s.add(FmuBlock("b", path, interface="me", solver="rosenbrock", rtol=1e-8))
+    s.run(t1)
+    expected = _bouncing_ball_times(md)
+    assert len(blk.event_times) == len(expected)
+    assert np.max(np.abs(np.array(blk.event_times) - expected)) < 1e-8
+
+
+# ---- non-stiff runs: the detection never fires, results are the Dormand-Prince ones --------------
+def _me_fmus():
+    if not CORPUS.is_dir():
+        return []
+    out = []
+    for p in sorted(CORPUS.rglob("*.fmu")):
+        if p.name == "Roberts.fmu":
+            continue
+        md = archive.read_model_description(p)
+        if md.modelExchange is not None:
+            out.append(str(p.relative_to(CORPUS)))
+    return out
+
+
+@pytest.mark.parametrize("rel", _me_fmus())
+def test_the_stiffness_test_never_fires_on_the_non_stiff_corpus(rel):
+    path = corpus(rel)
+    md = archive.read_model_description(path)
+    t0, t1, h = experiment_of(md)
+    for rtol in (1e-6, 1e-8):  # the block's default and the conformance setting
+        s = System(h, start_time=t0)
+        blk = s.add(FmuBlock("fmu", path, interface="me", rtol=rtol))
+        n = int(math.floor((t1 - t0) / h + 1e-9))
+        s.run(t0 + n * h)
+        assert blk.stiff_at is None and blk.n_jac == 0, (rel, rtol, blk.stiff_at)
+
+
+def test_the_stiffness_test_never_fires_on_the_plant(battery_fmu, battery_fmu3):
+    """The project's plant as ME (FMI 2 and 3) under a varying charge current."""
+    for path in (battery_fmu, battery_fmu3):
+        s = System(1.0)
+        blk = s.add(FmuBlock("plant", path, interface="me", start={"SOC": 0.3}))
+        s.add(Signal("load", lambda t: -2.0 * (1.0 + 0.5 * math.sin(2 * math.pi * t / 300.0)), unit="A"))
+        s.connect("load.y", "plant.I")
+        s.run(1200.0)
+        assert blk.stiff_at is None and blk.n_jac == 0 and blk.n_steps > 0
