@@ -18,7 +18,7 @@ from pathlib import Path
 from . import build
 
 BENCHMARKS = ("bench_plant", "bench_master", "bench_control", "bench_studies", "bench_sweep", "bench_isolation",
-              "bench_controller_fmu", "bench_identify")
+              "bench_controller_fmu", "bench_identify", "bench_stiff")
 
 #: one line per study for ``cosim run --help`` (the keys are cosim.scenarios.STUDIES)
 STUDY_HELP = {

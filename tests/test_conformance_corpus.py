@@ -23,14 +23,23 @@ FAILED = ("refused", "error", "timeout")
 def rows():
     root = corpus()
     exe = str(FMUSIM) if FMUSIM.is_file() else None
-    # 1 s of CPU per run: every FMU here needs a fraction of it; Roberts over its 1e8 s
-    # DefaultExperiment runs into it in fmpy and in the master alike (stiff)
+    # 1 s of CPU per run: every FMU here needs a fraction of it; Roberts (stiff) over
+    # its 1e8 s DefaultExperiment runs into it as Co-Simulation (the FMU's own
+    # fixed-step solver) in fmpy and in the master alike; as Model Exchange the master
+    # runs it (Rosenbrock method), fmpy's CVode stops with "mxstep steps taken"
     return {(r.fmu, r.interface): r for r in conformance.run_conformance(root, fmusim=exe, budget=1.0)}
 
 
 def test_a_run_over_its_cpu_budget_is_a_timeout_row(rows):
     r = rows[("reference-fmus/fmi3/Roberts.fmu", "cs")]
     assert r.ran.startswith("timeout") and r.fmpy.startswith("timeout")
+
+
+def test_the_stiff_roberts_runs_as_model_exchange(rows):
+    r = rows[("reference-fmus/fmi3/Roberts.fmu", "me")]
+    assert r.ran == "yes" and r.t_end == pytest.approx(1e8)
+    assert r.events == "2 (2 state)"  # y3 rises through 0.01, y1 decays through 1e-4
+    assert 0.26 < r.event_times[0] < 0.27 and 2.07e7 < r.event_times[1] < 2.09e7
 
 
 def test_every_fmu_and_interface_has_a_row(rows):

@@ -1,0 +1,66 @@
+"""A stiff Model Exchange FMU: the Reference FMU ``Roberts.fmu`` (FMI 3, Robertson's
+chemical kinetics) over its DefaultExperiment 1e-5 .. 1e8 s, communication step 1e6 s,
+the block's defaults (``solver="auto"``, rtol 1e-6): Dormand-Prince until the stiffness
+test fires, then the Rosenbrock method RODAS3 (:mod:`cosim.fmu.rosenbrock`).
+
+* ``roberts_me_s``: CPU time of the run (DOPRI5 alone: about 7e10 steps, a timeout);
+* ``roberts_me_steps`` / ``roberts_me_jac``: accepted steps / Jacobian evaluations;
+* ``roberts_me_max_rel_err``: max over the outputs y1, y2, y3 and the output times of
+  the error relative to the value, against scipy's Radau at rtol 1e-10.
+
+Needs the shared corpus (``$COSIM_SHARED`` or ``<repo>/../shared``). Prints
+``name: value unit`` lines and returns the figures as a dict.
+"""
+from __future__ import annotations
+
+import os
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+SHARED = Path(os.environ.get("COSIM_SHARED", ROOT.parent / "shared"))
+ROBERTS = SHARED / "corpus" / "reference-fmus" / "fmi3" / "Roberts.fmu"
+
+
+def _radau(times):
+    from scipy.integrate import solve_ivp
+
+    def f(t, y):
+        return [-0.04 * y[0] + 1e4 * y[1] * y[2], 0.04 * y[0] - 1e4 * y[1] * y[2] - 3e7 * y[1] ** 2,
+                3e7 * y[1] ** 2]
+    return solve_ivp(f, (times[0], times[-1]), [1.0, 0.0, 0.0], method="Radau", rtol=1e-10,
+                     atol=1e-14, t_eval=times).y
+
+
+def run(print_fn=print) -> dict:
+    from cosim.fmu import FmuBlock
+    from cosim.master import System
+
+    if not ROBERTS.is_file():
+        print(f"bench_stiff: {ROBERTS} not found (set COSIM_SHARED); skipped", file=sys.stderr)
+        return {}
+    best = None
+    for _ in range(3):  # best of three: the machine is shared
+        s = System(1e6, start_time=1e-5)
+        blk = s.add(FmuBlock("rob", ROBERTS, interface="me"))
+        c = time.process_time()
+        r = s.run(1e8)
+        cpu = time.process_time() - c
+        if best is None or cpu < best[0]:
+            best = (cpu, r, blk.n_steps, blk.n_jac)
+    cpu, r, steps, jac = best
+    ref = _radau(np.asarray(r.time))
+    err = 0.0
+    for i, n in enumerate(("y1", "y2", "y3")):
+        ok = ref[i] > 0
+        err = max(err, float(np.max(np.abs(r[f"rob.{n}"][ok] - ref[i][ok]) / ref[i][ok])))
+    figures = {"roberts_me_s": cpu, "roberts_me_steps": steps, "roberts_me_jac": jac,
+               "roberts_me_max_rel_err": err}
+    print_fn(f"roberts_me_s: {cpu:.3f} s")
+    print_fn(f"roberts_me_steps: {steps} steps")
+    print_fn(f"roberts_me_jac: {jac} evaluations")
+    print_fn(f"roberts_me_max_rel_err: {err:.2g}")
+    return figures
