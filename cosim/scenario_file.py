@@ -21,6 +21,7 @@ Format (every table but ``[system]`` optional; units in the key names)::
     fmu = "Battery.fmu"           # relative to this file (default: the project's plant FMU)
     fmi_version = "2.0"           # of the project's plant when fmu is not given: "2.0", "3.0"
     interface = "cs"              # "cs" or "me"
+    solver = "auto"               # me: "auto", "dopri5" or "rosenbrock" (stiff FMUs)
     isolate = false               # run the FMU in a worker process (foreign FMUs)
     timeout_s = 60.0              # with isolate: longest FMU call [s]
     soc0 = 0.6                    # initial SOC [1], 0..1 (project's plant: default 0.5)
@@ -70,6 +71,7 @@ from typing import Any
 
 from .config import (AnyOf, Array, Boolean, ConfigError, Integer, Map, Number, String, Table,
                      check, load_toml, suggest)
+from .fmu.model_exchange import SOLVERS
 
 __all__ = ["SCHEMA", "Scenario", "load_scenario", "parse_scenario", "build_system",
            "run_scenario"]
@@ -93,6 +95,8 @@ SCHEMA = Table({
         "fmu": String(doc="path of the plant FMU, relative to the scenario file"),
         "fmi_version": String(choices=("2.0", "3.0"), default="2.0"),
         "interface": String(choices=("cs", "me"), default="cs"),
+        "solver": String(choices=SOLVERS, default="auto",
+                         doc="Model Exchange integrator (see cosim.fmu.FmuBlock)"),
         "isolate": Boolean(default=False),
         "timeout_s": Number(gt=0, unit="s", default=60.0),
         "soc0": Number(min=0.0, max=1.0, doc="initial SOC (default 0.5 for the project's plant)"),
@@ -250,7 +254,7 @@ def _plant(scn: Scenario):
                                              f"plant with a port-map file (cosim.exchange)")
         outputs = [n for n in ("V_t", "T", "SOC") if n in known]
     return FmuBlock("plant", fmu, start=start, outputs=outputs, interface=pd["interface"],
-                    isolate=pd["isolate"], timeout=pd["timeout_s"])
+                    isolate=pd["isolate"], timeout=pd["timeout_s"], solver=pd["solver"])
 
 
 def _controller(scn: Scenario):

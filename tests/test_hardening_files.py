@@ -5,6 +5,7 @@ simulation still writes what it recorded."""
 import json
 import math
 
+import numpy as np
 import pytest
 
 import corpus
@@ -131,6 +132,7 @@ def test_simulate_runs_a_scenario(tmp_path, capsys, battery_fmu):
     ({"controller__kind": "pid"}, "controller.kind", "'lq', 'cccv', 'constant', 'none'"),
     ({"record__every": 0}, "record.every", "1 <= every <= 1000000000"),
     ({"plant__T0_K": 25.0}, "plant.T0_K", "233.15 <= T0_K <= 373.15 [K]"),
+    ({"plant__solver": "cvode"}, "plant.solver", "'auto', 'dopri5', 'rosenbrock'"),
 ])
 def test_simulate_rejects_bad_values_naming_file_key_range(tmp_path, capsys, over, key, allowed):
     p = write(tmp_path, scenario(**over))
@@ -140,6 +142,19 @@ def test_simulate_rejects_bad_values_naming_file_key_range(tmp_path, capsys, ove
     if allowed:
         assert f"allowed: {allowed}" in err
     assert not (tmp_path / "out").exists()  # nothing written for an invalid file
+
+
+def test_scenario_solver_reaches_the_model_exchange_plant(tmp_path, battery_fmu):
+    """plant.solver selects the ME integrator; both give the same charge to the ME
+    tolerance (the plant is not stiff)."""
+    runs = {}
+    for solver in ("dopri5", "rosenbrock"):
+        system = build_system(parse_scenario(scenario(plant__interface="me",
+                                                      plant__solver=solver),
+                                             file=tmp_path / "s.toml"))
+        assert system.blocks["plant"].solver == solver
+        runs[solver] = system.run(120.0)["plant.SOC"]
+    assert np.allclose(runs["dopri5"], runs["rosenbrock"], rtol=0, atol=1e-6)
 
 
 def test_scenario_checks_against_the_fmu(tmp_path, battery_fmu):
