@@ -3,10 +3,7 @@ with a state event; closed loops, port mapping, events, and FMU errors."""
 import logging
 import math
 import os
-import subprocess
-import zipfile
 
-import fmpy
 import numpy as np
 import pytest
 
@@ -16,6 +13,7 @@ from cosim.fmu import FmuBlock, extracted
 from cosim.master import AlgebraicLoopError, FmuError, System
 from cosim.ports import PortMap, UnitError
 from cosim.recorder import Observer, read_csv
+from tests.corpus import c_fmu
 
 ONE_C = CELL.one_C_A  # [A]
 THETA = CELL.theta0  # [1/C]
@@ -445,19 +443,7 @@ fmi2Status fmi2SetReal(fmi2Component c, const fmi2ValueReference vr[], size_t n,
     }
     return fmi2OK;
 }
-fmi2Status fmi2GetInteger(fmi2Component c, const fmi2ValueReference vr[], size_t n, fmi2Integer v[]) { return n ? fmi2Error : fmi2OK; }
-fmi2Status fmi2GetBoolean(fmi2Component c, const fmi2ValueReference vr[], size_t n, fmi2Boolean v[]) { return n ? fmi2Error : fmi2OK; }
-fmi2Status fmi2GetString(fmi2Component c, const fmi2ValueReference vr[], size_t n, fmi2String v[]) { return n ? fmi2Error : fmi2OK; }
-fmi2Status fmi2SetInteger(fmi2Component c, const fmi2ValueReference vr[], size_t n, const fmi2Integer v[]) { return n ? fmi2Error : fmi2OK; }
-fmi2Status fmi2SetBoolean(fmi2Component c, const fmi2ValueReference vr[], size_t n, const fmi2Boolean v[]) { return n ? fmi2Error : fmi2OK; }
-fmi2Status fmi2SetString(fmi2Component c, const fmi2ValueReference vr[], size_t n, const fmi2String v[]) { return n ? fmi2Error : fmi2OK; }
-fmi2Status fmi2GetFMUstate(fmi2Component c, fmi2FMUstate *st) { return fmi2Error; }
-fmi2Status fmi2SetFMUstate(fmi2Component c, fmi2FMUstate st) { return fmi2Error; }
-fmi2Status fmi2FreeFMUstate(fmi2Component c, fmi2FMUstate *st) { return fmi2Error; }
-fmi2Status fmi2SerializedFMUstateSize(fmi2Component c, fmi2FMUstate st, size_t *n) { return fmi2Error; }
-fmi2Status fmi2SerializeFMUstate(fmi2Component c, fmi2FMUstate st, fmi2Byte b[], size_t n) { return fmi2Error; }
-fmi2Status fmi2DeSerializeFMUstate(fmi2Component c, const fmi2Byte b[], size_t n, fmi2FMUstate *st) { return fmi2Error; }
-fmi2Status fmi2GetDirectionalDerivative(fmi2Component c, const fmi2ValueReference u[], size_t nu, const fmi2ValueReference z[], size_t nz, const fmi2Real dv[], fmi2Real dz[]) { return fmi2Error; }
+#include "fmi2_unsupported.inc"
 
 /* ---- Model Exchange ---- */
 fmi2Status fmi2EnterEventMode(fmi2Component c) { return fmi2OK; }
@@ -565,18 +551,7 @@ TANK_MD = r"""<?xml version="1.0" encoding="UTF-8"?>
 def tank_fmu(tmp_path_factory):
     """FMI 2.0 CS+ME FMU: dx/dt = -a x + u, y = x + k u; when x falls below `threshold`,
     x jumps by `jump` (a state event); fmi2Error at t >= fail_time."""
-    d = tmp_path_factory.mktemp("tank")
-    (d / "tank.c").write_text(TANK_C)
-    binary = d / "binaries" / "linux64"
-    binary.mkdir(parents=True)
-    inc = os.path.join(os.path.dirname(fmpy.__file__), "c-code")
-    subprocess.run(["cc", "-shared", "-fPIC", "-O2", f"-I{inc}", str(d / "tank.c"), "-o",
-                    str(binary / "Tank.so"), "-lm"], check=True)
-    fmu = d / "Tank.fmu"
-    with zipfile.ZipFile(fmu, "w") as z:
-        z.writestr("modelDescription.xml", TANK_MD)
-        z.write(binary / "Tank.so", "binaries/linux64/Tank.so")
-    return str(fmu)
+    return str(c_fmu(tmp_path_factory.mktemp("tank"), "Tank", TANK_C, TANK_MD))
 
 
 def test_model_exchange_state_event_is_located_and_handled(tank_fmu, caplog):

@@ -9,12 +9,8 @@ from __future__ import annotations
 
 import logging
 import math
-import os
-import subprocess
 import time
-import zipfile
 
-import fmpy
 import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
@@ -26,6 +22,7 @@ from cosim.blocks import Signal
 from cosim.fmu import FmuBlock
 from cosim.fmu.rosenbrock import RosenbrockStep
 from cosim.master import FmuError, System
+from tests.corpus import c_fmu
 from tests.corpus.shared import CORPUS, corpus
 
 ROBERTS = ("reference-fmus", "fmi3", "Roberts.fmu")
@@ -224,19 +221,7 @@ fmi2Status fmi2SetReal(fmi2Component c, const fmi2ValueReference vr[], size_t n,
     for (size_t i = 0; i < n; i++) { if (vr[i] > VR_THR) return fmi2Error; s->v[vr[i]] = value[i]; }
     return fmi2OK;
 }
-fmi2Status fmi2GetInteger(fmi2Component c, const fmi2ValueReference vr[], size_t n, fmi2Integer v[]) { return n ? fmi2Error : fmi2OK; }
-fmi2Status fmi2GetBoolean(fmi2Component c, const fmi2ValueReference vr[], size_t n, fmi2Boolean v[]) { return n ? fmi2Error : fmi2OK; }
-fmi2Status fmi2GetString(fmi2Component c, const fmi2ValueReference vr[], size_t n, fmi2String v[]) { return n ? fmi2Error : fmi2OK; }
-fmi2Status fmi2SetInteger(fmi2Component c, const fmi2ValueReference vr[], size_t n, const fmi2Integer v[]) { return n ? fmi2Error : fmi2OK; }
-fmi2Status fmi2SetBoolean(fmi2Component c, const fmi2ValueReference vr[], size_t n, const fmi2Boolean v[]) { return n ? fmi2Error : fmi2OK; }
-fmi2Status fmi2SetString(fmi2Component c, const fmi2ValueReference vr[], size_t n, const fmi2String v[]) { return n ? fmi2Error : fmi2OK; }
-fmi2Status fmi2GetFMUstate(fmi2Component c, fmi2FMUstate *st) { return fmi2Error; }
-fmi2Status fmi2SetFMUstate(fmi2Component c, fmi2FMUstate st) { return fmi2Error; }
-fmi2Status fmi2FreeFMUstate(fmi2Component c, fmi2FMUstate *st) { return fmi2Error; }
-fmi2Status fmi2SerializedFMUstateSize(fmi2Component c, fmi2FMUstate st, size_t *n) { return fmi2Error; }
-fmi2Status fmi2SerializeFMUstate(fmi2Component c, fmi2FMUstate st, fmi2Byte b[], size_t n) { return fmi2Error; }
-fmi2Status fmi2DeSerializeFMUstate(fmi2Component c, const fmi2Byte b[], size_t n, fmi2FMUstate *st) { return fmi2Error; }
-fmi2Status fmi2GetDirectionalDerivative(fmi2Component c, const fmi2ValueReference u[], size_t nu, const fmi2ValueReference z[], size_t nz, const fmi2Real dv[], fmi2Real dz[]) { return fmi2Error; }
+#include "fmi2_unsupported.inc"
 fmi2Status fmi2EnterEventMode(fmi2Component c) { return fmi2OK; }
 fmi2Status fmi2NewDiscreteStates(fmi2Component c, fmi2EventInfo *e) {
     Inst *s = c;
@@ -303,18 +288,7 @@ STIFF_MD = r"""<?xml version="1.0" encoding="UTF-8"?>
 
 @pytest.fixture(scope="module")
 def stiff_fmu(tmp_path_factory):
-    d = tmp_path_factory.mktemp("stiff")
-    (d / "stiff.c").write_text(STIFF_C)
-    binary = d / "binaries" / "linux64"
-    binary.mkdir(parents=True)
-    inc = os.path.join(os.path.dirname(fmpy.__file__), "c-code")
-    subprocess.run(["cc", "-shared", "-fPIC", "-O2", f"-I{inc}", str(d / "stiff.c"), "-o",
-                    str(binary / "Stiff.so"), "-lm"], check=True)
-    fmu = d / "Stiff.fmu"
-    with zipfile.ZipFile(fmu, "w") as z:
-        z.writestr("modelDescription.xml", STIFF_MD)
-        z.write(binary / "Stiff.so", "binaries/linux64/Stiff.so")
-    return str(fmu)
+    return str(c_fmu(tmp_path_factory.mktemp("stiff"), "Stiff", STIFF_C, STIFF_MD))
 
 
 def _stiff_exact(t, k, x10):

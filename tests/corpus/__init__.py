@@ -62,7 +62,7 @@ def crashy_library(work: Path) -> Path:
     if lib is None or not lib.exists():
         work.mkdir(parents=True, exist_ok=True)
         lib = work / f"Crashy{EXT}"
-        build.compile_shared_library([HERE / "crashy.c"], [build.fmi_include_dir()], lib)
+        build.compile_shared_library([HERE / "crashy.c"], [build.fmi_include_dir(), HERE], lib)
         _SO_CACHE["crashy"] = lib
     return lib
 
@@ -85,6 +85,22 @@ def crashy_fmu(dest: Path, md: str = CRASHY_MD, platform: str = PLATFORM2, name:
     ext = {"win64": ".dll", "win32": ".dll", "darwin64": ".dylib"}.get(platform, EXT)
     return write_fmu(dest / name, {"modelDescription.xml": md,
                                    f"binaries/{platform}/Crashy{ext}": lib})
+
+
+def c_fmu(dest: Path, model_identifier: str, c_source: str, model_description: str) -> Path:
+    """An FMI 2.0 FMU ``dest/<model_identifier>.fmu`` compiled from ``c_source`` (which may
+    ``#include "fmi2_unsupported.inc"``) against fmpy's FMI headers."""
+    import subprocess
+
+    dest.mkdir(parents=True, exist_ok=True)
+    src = dest / f"{model_identifier}.c"
+    src.write_text(c_source)
+    lib = dest / f"{model_identifier}{EXT}"
+    subprocess.run(["cc", "-shared", "-fPIC", "-O2", f"-I{build.fmi_include_dir()}", f"-I{HERE}",
+                    str(src), "-o", str(lib), "-lm"], check=True)
+    return write_fmu(dest / f"{model_identifier}.fmu", {
+        "modelDescription.xml": model_description,
+        f"binaries/{PLATFORM2}/{model_identifier}{EXT}": lib})
 
 
 # ---- bad archives -------------------------------------------------------------------------
