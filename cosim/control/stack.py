@@ -54,6 +54,27 @@ SEPARATE_BLOCKS_WIRING = (
     ("lq.T_inf_cmd", "plant.T_inf"),
 )
 
+class _Component:
+    """A component of the stack, read and set through the controller: the C kernel's
+    state is brought back into the Python objects first (see ChargeController)."""
+
+    def __init__(self, doc: str):
+        self.__doc__ = doc
+
+    def __set_name__(self, owner, name):
+        self.attr = "_" + name
+
+    def __get__(self, ctrl, owner=None):
+        if ctrl is None:
+            return self
+        ctrl._own()
+        return getattr(ctrl, self.attr)
+
+    def __set__(self, ctrl, value):
+        ctrl._own()
+        setattr(ctrl, self.attr, value)
+
+
 class ChargeController(Block):
     """Safe, health-adaptive charging controller (Fig. 3) as a single block.
 
@@ -133,55 +154,11 @@ class ChargeController(Block):
         if k is not None and k.kernel_owns:
             self._kernel_pull()
 
-    @property
-    def estimator(self) -> StateEstimator:
-        self._own()
-        return self._estimator
-
-    @estimator.setter
-    def estimator(self, value):
-        self._own()
-        self._estimator = value
-
-    @property
-    def observer(self) -> SlidingModeFaultObserver:
-        self._own()
-        return self._observer
-
-    @observer.setter
-    def observer(self, value):
-        self._own()
-        self._observer = value
-
-    @property
-    def decision(self) -> DecisionMaker:
-        self._own()
-        return self._decision
-
-    @decision.setter
-    def decision(self, value):
-        self._own()
-        self._decision = value
-
-    @property
-    def mode1(self):
-        self._own()
-        return self._mode1
-
-    @mode1.setter
-    def mode1(self, value):
-        self._own()
-        self._mode1 = value
-
-    @property
-    def mode2(self) -> FaultTolerantController:
-        self._own()
-        return self._mode2
-
-    @mode2.setter
-    def mode2(self, value):
-        self._own()
-        self._mode2 = value
+    estimator = _Component("the StateEstimator")
+    observer = _Component("the SlidingModeFaultObserver")
+    decision = _Component("the DecisionMaker")
+    mode1 = _Component("Mode 1: the LQCharger or CCCVCharger")
+    mode2 = _Component("Mode 2: the FaultTolerantController")
 
     # --- Block --------------------------------------------------------------------------
     def start(self, t0, u):
