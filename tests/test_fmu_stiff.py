@@ -398,3 +398,143 @@ def test_the_stiffness_test_never_fires_on_the_plant(battery_fmu, battery_fmu3):
         s.connect("load.y", "plant.I")
         s.run(1200.0)
         assert blk.stiff_at is None and blk.n_jac == 0 and blk.n_steps > 0
+
+
+# ---- a sparse stiff FMU: the Jacobian by groups of independent columns ----------------------
+N_CHAIN = 30
+CHAIN_C = r"""/* FMI 2.0 ME test model "Chain": heat conduction along N nodes,
+ * x_i' = a (x_{i-1} - 2 x_i + x_{i+1}), x_0 = x_{N+1} = T_b (a linear, stiff system
+ * with a tridiagonal Jacobian). vr 0: a, 1: T_b, 2..N+1: x_i, N+2..2N+1: der(x_i). */
+#include <stdlib.h>
+#include <string.h>
+#include "fmi2Functions.h"
+
+#define N NCHAIN
+enum { VR_A = 0, VR_TB = 1, VR_X = 2, VR_DX = 2 + N, NVR = 2 + 2 * N };
+typedef struct { double v[NVR]; } Inst;
+
+static void eval(Inst *s) {
+    const double a = s->v[VR_A], tb = s->v[VR_TB], *x = s->v + VR_X;
+    for (int i = 0; i < N; i++) {
+        double l = i > 0 ? x[i - 1] : tb, r = i < N - 1 ? x[i + 1] : tb;
+        s->v[VR_DX + i] = a * (l - 2.0 * x[i] + r);
+    }
+}
+const char *fmi2GetTypesPlatform(void) { return fmi2TypesPlatform; }
+const char *fmi2GetVersion(void) { return fmi2Version; }
+fmi2Status fmi2SetDebugLogging(fmi2Component c, fmi2Boolean on, size_t n, const fmi2String cat[]) { return fmi2OK; }
+fmi2Component fmi2Instantiate(fmi2String name, fmi2Type type, fmi2String guid, fmi2String res,
+                              const fmi2CallbackFunctions *cb, fmi2Boolean vis, fmi2Boolean log) {
+    Inst *s = calloc(1, sizeof(Inst));
+    s->v[VR_A] = 1e4; s->v[VR_TB] = 0.0;
+    for (int i = 0; i < N; i++) s->v[VR_X + i] = (i % 2) ? 1.0 : 0.5;
+    return s;
+}
+void fmi2FreeInstance(fmi2Component c) { free(c); }
+fmi2Status fmi2SetupExperiment(fmi2Component c, fmi2Boolean td, fmi2Real tol, fmi2Real t0, fmi2Boolean sd, fmi2Real t1) { return fmi2OK; }
+fmi2Status fmi2EnterInitializationMode(fmi2Component c) { return fmi2OK; }
+fmi2Status fmi2ExitInitializationMode(fmi2Component c) { eval(c); return fmi2OK; }
+fmi2Status fmi2Terminate(fmi2Component c) { return fmi2OK; }
+fmi2Status fmi2Reset(fmi2Component c) { return fmi2OK; }
+fmi2Status fmi2GetReal(fmi2Component c, const fmi2ValueReference vr[], size_t n, fmi2Real value[]) {
+    Inst *s = c; eval(s);
+    for (size_t i = 0; i < n; i++) { if (vr[i] >= NVR) return fmi2Error; value[i] = s->v[vr[i]]; }
+    return fmi2OK;
+}
+fmi2Status fmi2SetReal(fmi2Component c, const fmi2ValueReference vr[], size_t n, const fmi2Real value[]) {
+    Inst *s = c;
+    for (size_t i = 0; i < n; i++) { if (vr[i] >= VR_DX) return fmi2Error; s->v[vr[i]] = value[i]; }
+    return fmi2OK;
+}
+#include "fmi2_unsupported.inc"
+fmi2Status fmi2EnterEventMode(fmi2Component c) { return fmi2OK; }
+fmi2Status fmi2NewDiscreteStates(fmi2Component c, fmi2EventInfo *e) { memset(e, 0, sizeof(*e)); return fmi2OK; }
+fmi2Status fmi2EnterContinuousTimeMode(fmi2Component c) { return fmi2OK; }
+fmi2Status fmi2CompletedIntegratorStep(fmi2Component c, fmi2Boolean nosp, fmi2Boolean *enter, fmi2Boolean *term) {
+    *enter = fmi2False; *term = fmi2False; return fmi2OK;
+}
+fmi2Status fmi2SetTime(fmi2Component c, fmi2Real t) { return fmi2OK; }
+fmi2Status fmi2SetContinuousStates(fmi2Component c, const fmi2Real x[], size_t nx) {
+    memcpy(((Inst *)c)->v + VR_X, x, nx * sizeof(double)); return fmi2OK;
+}
+fmi2Status fmi2GetDerivatives(fmi2Component c, fmi2Real dx[], size_t nx) {
+    Inst *s = c; eval(s); memcpy(dx, s->v + VR_DX, nx * sizeof(double)); return fmi2OK;
+}
+fmi2Status fmi2GetEventIndicators(fmi2Component c, fmi2Real z[], size_t nz) { return fmi2OK; }
+fmi2Status fmi2GetContinuousStates(fmi2Component c, fmi2Real x[], size_t nx) {
+    memcpy(x, ((Inst *)c)->v + 2, nx * sizeof(double)); return fmi2OK;
+}
+fmi2Status fmi2GetNominalsOfContinuousStates(fmi2Component c, fmi2Real x[], size_t nx) {
+    for (size_t i = 0; i < nx; i++) x[i] = 1.0;
+    return fmi2OK;
+}
+""".replace("NCHAIN", str(N_CHAIN))
+
+
+def _chain_md(declare_dependencies: bool) -> str:
+    """Model description of Chain; without ``dependencies`` attributes the Jacobian
+    must be taken as dense (FMI 2.0 Sec. 2.2.8: no attribute = depends on everything)."""
+    n = N_CHAIN
+    var = ['<ScalarVariable name="a" valueReference="0" causality="parameter" variability="fixed"><Real start="1e4"/></ScalarVariable>',
+           '<ScalarVariable name="T_b" valueReference="1" causality="parameter" variability="fixed"><Real start="0"/></ScalarVariable>']
+    var += [f'<ScalarVariable name="x{i}" valueReference="{2 + i}" causality="output" variability="continuous" '
+            f'initial="exact"><Real start="{1.0 if i % 2 else 0.5}"/></ScalarVariable>' for i in range(n)]
+    var += [f'<ScalarVariable name="der(x{i})" valueReference="{2 + n + i}" causality="local" '
+            f'variability="continuous" initial="calculated"><Real derivative="{3 + i}"/></ScalarVariable>'
+            for i in range(n)]
+    outs = "".join(f'<Unknown index="{3 + i}" dependencies=""/>' for i in range(n))
+
+    def deps(i):  # 1-based indices of the states x_{i-1}, x_i, x_{i+1}
+        return " ".join(str(3 + j) for j in (i - 1, i, i + 1) if 0 <= j < n)
+    ders = "".join(f'<Unknown index="{3 + n + i}"' + (f' dependencies="{deps(i)}"' if declare_dependencies else "")
+                   + "/>" for i in range(n))
+    inits = "".join(f'<Unknown index="{3 + n + i}"/>' for i in range(n))
+    return (f'<?xml version="1.0" encoding="UTF-8"?>\n<fmiModelDescription fmiVersion="2.0" modelName="Chain" '
+            f'guid="{{chain-test-0001}}" numberOfEventIndicators="0">\n<ModelExchange modelIdentifier="Chain"/>\n'
+            f'<ModelVariables>{"".join(var)}</ModelVariables>\n<ModelStructure><Outputs>{outs}</Outputs>'
+            f'<Derivatives>{ders}</Derivatives><InitialUnknowns>{inits}</InitialUnknowns></ModelStructure>\n'
+            '</fmiModelDescription>\n')
+
+
+@pytest.fixture(scope="module")
+def chain_fmus(tmp_path_factory):
+    d = tmp_path_factory.mktemp("chain")
+    return {kind: str(c_fmu(d / kind, "Chain", CHAIN_C, _chain_md(kind == "sparse")))
+            for kind in ("sparse", "dense")}
+
+
+def test_a_sparse_stiff_fmu_takes_its_jacobian_in_three_calls(chain_fmus):
+    """The tridiagonal pattern of the ModelStructure groups the 30 columns into 3 (one
+    finite-difference call each), with the same solution as the dense Jacobian; both
+    match the exact solution x(t) = expm(A t) x0 to the tolerance."""
+    from scipy.linalg import expm
+
+    from cosim.fmu.rosenbrock import column_groups
+    from cosim.fmu.variables import derivative_sparsity
+
+    n, a, rtol = N_CHAIN, 1e4, 1e-6
+    md = archive.read_model_description(chain_fmus["sparse"])
+    pattern = derivative_sparsity(md, n)
+    assert pattern is not None and pattern.sum() == 3 * n - 2
+    assert len(column_groups(pattern)) == 3
+    assert derivative_sparsity(archive.read_model_description(chain_fmus["dense"]), n) is None
+
+    A = a * (np.diag(np.full(n, -2.0)) + np.diag(np.ones(n - 1), 1) + np.diag(np.ones(n - 1), -1))
+    x0 = np.where(np.arange(n) % 2, 1.0, 0.5)
+    t = np.linspace(0.0, 2e-3, 11)
+    exact = np.array([expm(A * tk) @ x0 for tk in t])
+    runs = {}
+    for kind, path in chain_fmus.items():
+        s = System(2e-4)
+        blk = s.add(FmuBlock("chain", path, interface="me", solver="rosenbrock", rtol=rtol, atol=1e-9))
+        r = s.run(2e-3)
+        got = np.column_stack([r[f"chain.x{i}"] for i in range(n)])
+        assert np.max(np.abs(got - exact)) < 10 * rtol, kind
+        runs[kind] = (got, blk.n_rhs, blk.n_jac, blk.n_steps)
+    (xs, rhs_s, jac_s, steps_s), (xd, rhs_d, jac_d, steps_d) = runs["sparse"], runs["dense"]
+    assert np.max(np.abs(xs - xd)) < rtol
+    # derivative calls: 3 per step for the stages and the accepted point, and per
+    # Jacobian 3 groups + 1 (df/dt) instead of 30 columns + 1 (a few at the start)
+    assert jac_s == steps_s and jac_d == steps_d  # a new Jacobian each step (RODAS3)
+    assert 4.0 <= (rhs_s - 3 * steps_s) / jac_s < 4.1
+    assert 31.0 <= (rhs_d - 3 * steps_d) / jac_d < 31.1

@@ -51,7 +51,8 @@ from . import extracted, fmilog
 from .binding import FmiBinding, TypedValues, describe_values
 from .cosimulation import CoSimulationStepper
 from .model_exchange import SOLVERS, ModelExchangeIntegrator
-from .variables import FmuVariable, parse_start, port_kind, resolve_shapes, start_values_flat, status_name
+from .variables import (FmuVariable, derivative_sparsity, parse_start, port_kind, resolve_shapes,
+                        start_values_flat, status_name)
 
 __all__ = ["FmuBlock"]
 
@@ -491,7 +492,8 @@ class FmuBlock(Block):
             self._me = ModelExchangeIntegrator(
                 self._bind, self.n_states, self.n_event_indicators, rtol=self.rtol,
                 atol=self.atol, max_step=self.max_step, event_tol=self.event_tol, name=self.name,
-                solver=self.solver)
+                solver=self.solver,
+                sparsity=derivative_sparsity(self.model_description, self.n_states))
             if self._track is not None:
                 self._track(self._bind.raw)  # the worker marks each ME call
             self._me.initialize(self.time)

@@ -96,14 +96,19 @@ class ModelExchangeIntegrator:
     Dormand-Prince one. "dopri5": the explicit method only; on a stiff FMU it warns
     once and refuses with an error when the stability-held step could not reach the
     end of the communication step within 1e6 steps. "rosenbrock": RODAS3 from the
-    start. Statistics: ``n_steps`` (accepted), ``n_rejected``, ``n_rhs`` (derivative
+    start. ``sparsity``: which states each derivative depends on ((n, n) bool, see
+    :func:`cosim.fmu.variables.derivative_sparsity`; None: dense), so that the Jacobian
+    takes one derivative call per group of independent columns instead of one per
+    state. Statistics: ``n_steps`` (accepted), ``n_rejected``, ``n_rhs`` (derivative
     evaluations), ``n_jac`` (Jacobian evaluations).
     """
 
     def __init__(self, binding: FmiBinding, n_states: int, n_event_indicators: int, *,
                  rtol: float = 1e-6, atol: float = 1e-9, max_step: float | None = None,
-                 event_tol: float = 1e-10, name: str | None = None, solver: str = "auto"):
+                 event_tol: float = 1e-10, name: str | None = None, solver: str = "auto",
+                 sparsity: np.ndarray | None = None):
         self.b = binding
+        self.sparsity = sparsity
         self.v = binding.version
         self.name = name or binding.name
         self.n = int(n_states)
@@ -188,6 +193,9 @@ class ModelExchangeIntegrator:
         b = FmiBinding(fmu, version, name, error, lambda: holder["me"].time)
         n = (model_description.numberOfContinuousStates if version == 3
              else len(model_description.derivatives))
+        from .variables import derivative_sparsity
+
+        settings.setdefault("sparsity", derivative_sparsity(model_description, int(n or 0)))
         me = cls(b, int(n or 0), int(model_description.numberOfEventIndicators or 0), name=name,
                  **settings)
         holder["me"] = me
@@ -616,7 +624,8 @@ class _Rosenbrock:
     def __init__(self, me: ModelExchangeIntegrator):
         n = me.n
         self.me = me
-        self.stepper = RosenbrockStep(me._rhs, n, me._nom[:n], me.rtol, me.atol)
+        self.stepper = RosenbrockStep(me._rhs, n, me._nom[:n], me.rtol, me.atol,
+                                      sparsity=me.sparsity)
         self.f0 = np.zeros(n)
         self.f1 = np.zeros(n)
 

@@ -34,7 +34,7 @@ import math
 import numpy as np
 from scipy.linalg import lapack
 
-__all__ = ["RosenbrockStep", "ERROR_EXPONENT"]
+__all__ = ["RosenbrockStep", "ERROR_EXPONENT", "column_groups"]
 
 # RODAS3, transformed coefficients (Sandu et al. 1997): a_21 = alpha_2 = 0, so
 # stage 2 reuses f(t, x); m = (a_41, a_42, a_43, 1) (stiffly accurate); e = (0, 0, 0, 1).
@@ -49,10 +49,34 @@ _EPS = float(np.finfo(float).eps)
 _SQRT_EPS = math.sqrt(_EPS)
 
 
+def column_groups(pattern: np.ndarray) -> list[np.ndarray]:
+    """Greedy grouping of the Jacobian's columns so that no two columns of a group have
+    a non-zero in the same row (Curtis, Powell & Reid, J. Inst. Maths Applics 13 (1974)
+    117-119): each group is one finite-difference derivative call. ``pattern``: (n, n)
+    bool, pattern[i, j] = derivative i depends on state j. A tridiagonal pattern gives 3
+    groups whatever n."""
+    n = pattern.shape[1]
+    groups: list[list[int]] = []
+    covered: list[np.ndarray] = []  # rows already touched by each group
+    for j in range(n):
+        rows = pattern[:, j]
+        for g, cov in zip(groups, covered):
+            if not np.any(cov & rows):
+                g.append(j)
+                cov |= rows
+                break
+        else:
+            groups.append([j])
+            covered.append(rows.copy())
+    return [np.array(g, dtype=np.intp) for g in groups]
+
+
 class RosenbrockStep:
     """RODAS3 steps of x' = f(t, x) for ``n`` states.
 
     ``rhs(t, x, out)`` writes f(t, x) [state units per second] into ``out``;
+    ``sparsity`` (optional, (n, n) bool): which states each derivative depends on (the
+    FMU's ModelStructure); columns are then perturbed in groups (:func:`column_groups`);
     ``rtol``, ``atol`` and ``nominal`` (array of n, read at each Jacobian: atol times
     nominal is each state's absolute tolerance) scale the Jacobian's perturbations
     (see the module docstring). Call
@@ -60,12 +84,20 @@ class RosenbrockStep:
     the Jacobian is then evaluated on the next :meth:`step`.
     """
 
-    def __init__(self, rhs, n: int, nominal: np.ndarray, rtol: float, atol: float):
+    def __init__(self, rhs, n: int, nominal: np.ndarray, rtol: float, atol: float,
+                 sparsity: np.ndarray | None = None):
         self.rhs = rhs
         self.n = n
+        # columns perturbed together (Curtis, Powell & Reid 1974): states no derivative
+        # depends on jointly share one derivative call; None = one call per state
+        self.groups = column_groups(sparsity) if sparsity is not None else None
+        if self.groups is not None and len(self.groups) >= n:
+            self.groups = None  # no saving: the dense loop
+        self._rows = (None if self.groups is None
+                      else [np.flatnonzero(sparsity[:, j]) for j in range(n)])
         self.nominal = nominal
         self.rtol, self.atol = rtol, atol
-        self.n_jac = 0  # Jacobian evaluations (each n + 1 derivative calls)
+        self.n_jac = 0  # Jacobian evaluations (each n + 1, or groups + 1, derivative calls)
         self._J = np.zeros((n, n))
         self._ft = np.zeros(n)
         self._fp = np.zeros(n)
@@ -84,13 +116,27 @@ class RosenbrockStep:
         fnorm = math.sqrt(float(np.mean((f0 / scale) ** 2))) if np.all(scale > 0) else 0.0
         min_inc = 1000.0 * abs(h) * _EPS * self.n * fnorm if fnorm > 0 else 1.0
         xp = x.copy()
-        for j in range(self.n):
-            d = max(_SQRT_EPS * abs(x[j]), min_inc * scale[j]) or _SQRT_EPS * self.nominal[j]
-            xp[j] = x[j] + d
-            d = xp[j] - x[j]  # the perturbation actually represented
-            self.rhs(t, xp, fp)
-            J[:, j] = (fp - f0) / d
-            xp[j] = x[j]
+        if self.groups is None:
+            for j in range(self.n):
+                d = max(_SQRT_EPS * abs(x[j]), min_inc * scale[j]) or _SQRT_EPS * self.nominal[j]
+                xp[j] = x[j] + d
+                d = xp[j] - x[j]  # the perturbation actually represented
+                self.rhs(t, xp, fp)
+                J[:, j] = (fp - f0) / d
+                xp[j] = x[j]
+        else:
+            J.fill(0.0)  # entries outside the declared pattern are structural zeros
+            for cols in self.groups:
+                d = np.maximum(_SQRT_EPS * np.abs(x[cols]), min_inc * scale[cols])
+                d = np.where(d > 0.0, d, _SQRT_EPS * self.nominal[cols])
+                xp[cols] = x[cols] + d
+                d = xp[cols] - x[cols]
+                self.rhs(t, xp, fp)
+                df = fp - f0
+                for j, dj in zip(cols, d):
+                    rows = self._rows[j]
+                    J[rows, j] = df[rows] / dj
+                xp[cols] = x[cols]
         dt = _SQRT_EPS * max(abs(t), 1.0)
         dt = (t + dt) - t
         self.rhs(t + dt, x, fp)

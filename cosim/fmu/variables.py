@@ -149,3 +149,34 @@ def start_values_flat(var: FmuVariable, value) -> list[float]:
         return flat
     x = float(value)
     return [x] * n
+
+
+def derivative_sparsity(md, n_states: int):
+    """Which states each state derivative depends on, from the model description's
+    ``ModelStructure`` (FMI 2 ``Derivatives``, FMI 3 ``ContinuousStateDerivative``):
+    an (n, n) bool array, row i = derivative i, column j = state j, states in the order
+    of those elements (the order of the state vector, FMI 2.0 Sec. 3.3.1 and FMI 3.0
+    Sec. 2.4.8). None (dense: every entry may be non-zero) when it cannot be told: an
+    element without ``dependencies`` (meaning "depends on everything"), array states,
+    or a count that differs from ``n_states``."""
+    import numpy as np
+
+    ders = list(getattr(md, "derivatives", None) or [])
+    if len(ders) != n_states or n_states == 0:
+        return None
+    states = []
+    for u in ders:
+        v = u.variable
+        if v is None or getattr(v, "dimensions", None) or v.derivative is None:
+            return None
+        states.append(v.derivative)
+    position = {id(s): j for j, s in enumerate(states)}
+    pattern = np.zeros((n_states, n_states), dtype=bool)
+    for i, u in enumerate(ders):
+        if u.dependencies is None:
+            return None
+        for dep in u.dependencies:
+            j = position.get(id(dep))
+            if j is not None:  # inputs and parameters are not states
+                pattern[i, j] = True
+    return pattern
