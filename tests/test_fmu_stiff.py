@@ -538,3 +538,18 @@ def test_a_sparse_stiff_fmu_takes_its_jacobian_in_three_calls(chain_fmus):
     assert jac_s == steps_s and jac_d == steps_d  # a new Jacobian each step (RODAS3)
     assert 4.0 <= (rhs_s - 3 * steps_s) / jac_s < 4.1
     assert 31.0 <= (rhs_d - 3 * steps_d) / jac_d < 31.1
+
+
+def test_an_isolated_stiff_fmu_gives_the_same_run_and_statistics():
+    """In a worker process (isolate=True) the run and the integrator's statistics
+    (steps, rejections, Jacobians, the stiffness switch) are those of the in-process run."""
+    path = corpus(*ROBERTS)
+    out = {}
+    for isolate in (False, True):
+        s = System(1e6, start_time=1e-5)
+        blk = s.add(FmuBlock("rob", path, interface="me", isolate=isolate))
+        r = s.run(1e8)
+        out[isolate] = (np.column_stack([r["rob.y1"], r["rob.y2"], r["rob.y3"]]),
+                        (blk.n_steps, blk.n_rejected, blk.n_jac, blk.n_rhs, blk.stiff_at))
+    assert out[True][0].tobytes() == out[False][0].tobytes()
+    assert out[True][1] == out[False][1] and out[False][1][2] > 0
