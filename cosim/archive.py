@@ -410,9 +410,24 @@ def read_model_description(path, *, limits: ArchiveLimits = DEFAULT_LIMITS, sche
         xml = _read_xml(p, zf, limits)
     parse_model_description_xml(p, xml, schema=schema)
     try:
-        return fmpy_read(p, validate=False)
+        md = fmpy_read(p, validate=False)
     except Exception as e:  # noqa: BLE001 - fmpy raises bare exceptions on semantic problems
         raise _err(p, f"{MD_NAME} cannot be read: {type(e).__name__}: {e}", entry=MD_NAME) from None
+    if md.fmiVersion.startswith("3"):
+        _fmi3_directional_flags(md, xml)
+    return md
+
+
+def _fmi3_directional_flags(md, xml: bytes) -> None:
+    """FMI 3 names the capability ``providesDirectionalDerivatives`` (plural); fmpy reads
+    only FMI 2's ``providesDirectionalDerivative`` and reports False: set it from the XML."""
+    import xml.etree.ElementTree as ET
+
+    root = ET.fromstring(xml)
+    for tag, iface in (("ModelExchange", md.modelExchange), ("CoSimulation", md.coSimulation)):
+        el = root.find(tag)
+        if el is not None and iface is not None:
+            iface.providesDirectionalDerivative = el.get("providesDirectionalDerivatives") == "true"
 
 
 # ---- binaries -----------------------------------------------------------------------------

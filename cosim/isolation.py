@@ -666,7 +666,8 @@ class _Worker:
         return {"n_state_events": b.n_state_events, "n_time_events": b.n_time_events,
                 "n_step_events": b.n_step_events, "event_times": list(b.event_times),
                 "n_rhs": b.n_rhs, "n_steps": b.n_steps, "n_rejected": b.n_rejected,
-                "stiff_at": b.stiff_at, "_n_jac": b.n_jac, "last_message": b.last_message,
+                "stiff_at": b.stiff_at, "_n_jac": b.n_jac, "jacobian": b.jacobian,
+                "last_message": b.last_message,
                 "last_error_message": b.last_error_message, "messages": b.messages,
                 "n_worker_sleeps": self.C[hs.WORKER + hs.N_SLEEPS],
                 "n_worker_blocked": self.C[hs.WORKER + hs.N_BLOCKED]}

@@ -410,6 +410,9 @@ CHAIN_C = r"""/* FMI 2.0 ME test model "Chain": heat conduction along N nodes,
 #include "fmi2Functions.h"
 
 #define N NCHAIN
+#ifndef JVP_FACTOR
+#define JVP_FACTOR 1.0
+#endif
 enum { VR_A = 0, VR_TB = 1, VR_X = 2, VR_DX = 2 + N, NVR = 2 + 2 * N };
 typedef struct { double v[NVR]; } Inst;
 
@@ -446,7 +449,26 @@ fmi2Status fmi2SetReal(fmi2Component c, const fmi2ValueReference vr[], size_t n,
     for (size_t i = 0; i < n; i++) { if (vr[i] >= VR_DX) return fmi2Error; s->v[vr[i]] = value[i]; }
     return fmi2OK;
 }
+#define FMI2_PROVIDES_DIRECTIONAL_DERIVATIVE
 #include "fmi2_unsupported.inc"
+/* d der / d x times the seed over the states; JVP_FACTOR 1 is right, another value is
+ * the wrong derivative an exporting tool may ship */
+fmi2Status fmi2GetDirectionalDerivative(fmi2Component c, const fmi2ValueReference u[], size_t nu,
+                                        const fmi2ValueReference z[], size_t nz, const fmi2Real dv[], fmi2Real dz[]) {
+    Inst *s = c;
+    double d[N] = {0}, a = s->v[VR_A] * JVP_FACTOR;
+    for (size_t k = 0; k < nz; k++) {
+        if (z[k] < VR_X || z[k] >= VR_X + N) return fmi2Error;
+        d[z[k] - VR_X] = dv[k];
+    }
+    for (size_t k = 0; k < nu; k++) {
+        if (u[k] < VR_DX || u[k] >= VR_DX + N) return fmi2Error;
+        int i = (int)(u[k] - VR_DX);
+        double l = i > 0 ? d[i - 1] : 0.0, r = i < N - 1 ? d[i + 1] : 0.0;
+        dz[k] = a * (l - 2.0 * d[i] + r);
+    }
+    return fmi2OK;
+}
 fmi2Status fmi2EnterEventMode(fmi2Component c) { return fmi2OK; }
 fmi2Status fmi2NewDiscreteStates(fmi2Component c, fmi2EventInfo *e) { memset(e, 0, sizeof(*e)); return fmi2OK; }
 fmi2Status fmi2EnterContinuousTimeMode(fmi2Component c) { return fmi2OK; }
@@ -471,9 +493,10 @@ fmi2Status fmi2GetNominalsOfContinuousStates(fmi2Component c, fmi2Real x[], size
 """.replace("NCHAIN", str(N_CHAIN))
 
 
-def _chain_md(declare_dependencies: bool) -> str:
+def _chain_md(declare_dependencies: bool, directional: bool = False) -> str:
     """Model description of Chain; without ``dependencies`` attributes the Jacobian
-    must be taken as dense (FMI 2.0 Sec. 2.2.8: no attribute = depends on everything)."""
+    must be taken as dense (FMI 2.0 Sec. 2.2.8: no attribute = depends on everything);
+    ``directional``: it declares providesDirectionalDerivative."""
     n = N_CHAIN
     var = ['<ScalarVariable name="a" valueReference="0" causality="parameter" variability="fixed"><Real start="1e4"/></ScalarVariable>',
            '<ScalarVariable name="T_b" valueReference="1" causality="parameter" variability="fixed"><Real start="0"/></ScalarVariable>']
@@ -489,8 +512,10 @@ def _chain_md(declare_dependencies: bool) -> str:
     ders = "".join(f'<Unknown index="{3 + n + i}"' + (f' dependencies="{deps(i)}"' if declare_dependencies else "")
                    + "/>" for i in range(n))
     inits = "".join(f'<Unknown index="{3 + n + i}"/>' for i in range(n))
+    provides = ' providesDirectionalDerivative="true"' if directional else ""
     return (f'<?xml version="1.0" encoding="UTF-8"?>\n<fmiModelDescription fmiVersion="2.0" modelName="Chain" '
-            f'guid="{{chain-test-0001}}" numberOfEventIndicators="0">\n<ModelExchange modelIdentifier="Chain"/>\n'
+            f'guid="{{chain-test-0001}}" numberOfEventIndicators="0">\n<ModelExchange modelIdentifier="Chain"'
+            f'{provides}/>\n'
             f'<ModelVariables>{"".join(var)}</ModelVariables>\n<ModelStructure><Outputs>{outs}</Outputs>'
             f'<Derivatives>{ders}</Derivatives><InitialUnknowns>{inits}</InitialUnknowns></ModelStructure>\n'
             '</fmiModelDescription>\n')
@@ -553,3 +578,82 @@ def test_an_isolated_stiff_fmu_gives_the_same_run_and_statistics():
                         (blk.n_steps, blk.n_rejected, blk.n_jac, blk.n_rhs, blk.stiff_at))
     assert out[True][0].tobytes() == out[False][0].tobytes()
     assert out[True][1] == out[False][1] and out[False][1][2] > 0
+
+
+# ---- the FMU's directional derivatives as the Jacobian, checked ----------------------------------
+@pytest.fixture(scope="module")
+def chain_jvp_fmus(tmp_path_factory):
+    """Chain with providesDirectionalDerivative: a right one and one whose derivative is
+    twice the truth (the check must catch it)."""
+    d = tmp_path_factory.mktemp("chain_jvp")
+    md = _chain_md(True, directional=True)
+    return {"right": str(c_fmu(d / "right", "Chain", CHAIN_C, md)),
+            "wrong": str(c_fmu(d / "wrong", "Chain", "#define JVP_FACTOR 2.0\n" + CHAIN_C, md))}
+
+
+def _chain_run(path):
+    s = System(2e-4)
+    blk = s.add(FmuBlock("chain", path, interface="me", solver="rosenbrock", rtol=1e-6, atol=1e-9))
+    r = s.run(2e-3)
+    return np.column_stack([r[f"chain.x{i}"] for i in range(N_CHAIN)]), blk
+
+
+def test_directional_derivatives_give_the_jacobian_without_differences(chain_jvp_fmus, chain_fmus):
+    """A right directional derivative passes the check and replaces the differences:
+    per step 3 derivative calls (stages, accepted point) + 1 for df/dt; the solution
+    equals the difference-Jacobian run to the tolerance."""
+    x, blk = _chain_run(chain_jvp_fmus["right"])
+    assert blk.jacobian == "directional derivatives"
+    x_fd, blk_fd = _chain_run(chain_fmus["sparse"])
+    assert blk_fd.jacobian == "finite differences"
+    assert np.max(np.abs(x - x_fd)) < 1e-6
+    # (and the checks: 2 difference Jacobians at the 1st, 2nd, 4th, ... of them)
+    assert 4.0 <= blk.n_rhs / blk.n_steps < 4.5 < 7.0 <= blk_fd.n_rhs / blk_fd.n_steps
+
+
+def test_a_wrong_directional_derivative_is_caught_and_replaced(chain_jvp_fmus, caplog):
+    """An FMU whose directional derivative is wrong (here twice the truth) is checked
+    against finite differences at its first Jacobian: one WARNING naming the FMU, the
+    time and a column, then differences; the solution is still right."""
+    from scipy.linalg import expm
+
+    with caplog.at_level(logging.WARNING, logger="cosim.fmu"):
+        x, blk = _chain_run(chain_jvp_fmus["wrong"])
+    warned = [m for m in caplog.messages if "directional derivatives disagree" in m]
+    assert len(warned) == 1 and warned[0].startswith("chain:") and "t = 0 s" in warned[0]
+    assert blk.jacobian == "finite differences"
+    n, a = N_CHAIN, 1e4
+    A = a * (np.diag(np.full(n, -2.0)) + np.diag(np.ones(n - 1), 1) + np.diag(np.ones(n - 1), -1))
+    x0 = np.where(np.arange(n) % 2, 1.0, 0.5)
+    assert np.max(np.abs(x[-1] - expm(A * 2e-3) @ x0)) < 1e-5
+
+
+@pytest.mark.parametrize("fmi", ["fmi2", "fmi3"])
+def test_the_reference_vanderpol_directional_derivatives_are_used(fmi):
+    """VanDerPol (FMI 2 and 3 Reference FMUs) declares directional derivatives: they pass
+    the check and give the same solution as differences, with fewer derivative calls."""
+    path = corpus("reference-fmus", fmi, "VanDerPol.fmu")
+    runs = {}
+    for use in (True, False):
+        s = System(0.1)
+        blk = s.add(FmuBlock("vdp", path, interface="me", solver="rosenbrock"))
+        if not use:  # the same FMU without the capability
+            blk.model_description.modelExchange.providesDirectionalDerivative = False
+        r = s.run(20.0)
+        runs[use] = (r["vdp.x0"].copy(), blk.jacobian, blk.n_rhs)
+    (x, src, rhs), (x_fd, src_fd, rhs_fd) = runs[True], runs[False]
+    assert (src, src_fd) == ("directional derivatives", "finite differences")
+    assert np.max(np.abs(x - x_fd)) < 1e-6 and rhs < rhs_fd
+
+
+def test_roberts_directional_derivatives_are_refused_by_the_check(caplog):
+    """The FMI 3 Reference FMU Roberts declares directional derivatives, but its
+    d(der(y1))/d(y1) is -0.04 with y3 held, while y3 = 1 - y1 - y2 is not a state: the
+    check finds -0.04 - 1e4 y2 by differences, warns once, and the run uses differences
+    (the solution is that of tests above, against Radau)."""
+    with caplog.at_level(logging.WARNING, logger="cosim.fmu"):
+        r, blk, _ = _roberts_run(1e-6)
+    assert sum("directional derivatives disagree" in m for m in caplog.messages) == 1
+    assert blk.jacobian == "finite differences"
+    ref = _robertson_radau(np.asarray(r.time))
+    assert np.max(np.abs(r["rob.y1"] - ref.y[0]) / ref.y[0]) < 1e-5

@@ -51,8 +51,8 @@ from . import extracted, fmilog
 from .binding import FmiBinding, TypedValues, describe_values
 from .cosimulation import CoSimulationStepper
 from .model_exchange import SOLVERS, ModelExchangeIntegrator
-from .variables import (FmuVariable, derivative_sparsity, parse_start, port_kind, resolve_shapes,
-                        start_values_flat, status_name)
+from .variables import (FmuVariable, derivative_sparsity, directional_derivative_refs, parse_start,
+                        port_kind, resolve_shapes, start_values_flat, status_name)
 
 __all__ = ["FmuBlock"]
 
@@ -229,7 +229,7 @@ class FmuBlock(Block):
         self.last_error_message: str | None = None
         self.messages: deque = deque(maxlen=200)
         self._counters = dict(n_state_events=0, n_time_events=0, n_step_events=0, n_rhs=0,
-                              n_steps=0, n_rejected=0, stiff_at=None)
+                              n_steps=0, n_rejected=0, stiff_at=None, jacobian=None)
         self._n_jac = 0
         self._event_times: list[float] = []
         self._fmu = None
@@ -317,6 +317,8 @@ class FmuBlock(Block):
     n_steps = _counter("n_steps")
     n_rejected = _counter("n_rejected")
     stiff_at = _counter("stiff_at")
+    #: "directional derivatives" / "finite differences": the Rosenbrock Jacobian's source
+    jacobian = _counter("jacobian")
     del _counter
 
     @property
@@ -493,7 +495,8 @@ class FmuBlock(Block):
                 self._bind, self.n_states, self.n_event_indicators, rtol=self.rtol,
                 atol=self.atol, max_step=self.max_step, event_tol=self.event_tol, name=self.name,
                 solver=self.solver,
-                sparsity=derivative_sparsity(self.model_description, self.n_states))
+                sparsity=derivative_sparsity(self.model_description, self.n_states),
+                directional=directional_derivative_refs(self.model_description, self.n_states))
             if self._track is not None:
                 self._track(self._bind.raw)  # the worker marks each ME call
             self._me.initialize(self.time)

@@ -99,16 +99,26 @@ class ModelExchangeIntegrator:
     start. ``sparsity``: which states each derivative depends on ((n, n) bool, see
     :func:`cosim.fmu.variables.derivative_sparsity`; None: dense), so that the Jacobian
     takes one derivative call per group of independent columns instead of one per
-    state. Statistics: ``n_steps`` (accepted), ``n_rejected``, ``n_rhs`` (derivative
+    state. ``directional``: (state value references, derivative value references)
+    (:func:`cosim.fmu.variables.directional_derivative_refs`) of an FMU that provides
+    directional derivatives: the Jacobian's columns are then the FMU's
+    ``fmiXGetDirectionalDerivative``, after a check against finite differences at the
+    first Jacobian (a disagreement is logged once and finite differences are used for
+    the rest of the run). Statistics: ``n_steps`` (accepted), ``n_rejected``, ``n_rhs`` (derivative
     evaluations), ``n_jac`` (Jacobian evaluations).
     """
 
     def __init__(self, binding: FmiBinding, n_states: int, n_event_indicators: int, *,
                  rtol: float = 1e-6, atol: float = 1e-9, max_step: float | None = None,
                  event_tol: float = 1e-10, name: str | None = None, solver: str = "auto",
-                 sparsity: np.ndarray | None = None):
+                 sparsity: np.ndarray | None = None,
+                 directional: tuple[list[int], list[int]] | None = None):
         self.b = binding
         self.sparsity = sparsity
+        #: (state, derivative) value references when the FMU provides directional
+        #: derivatives (the Rosenbrock Jacobian then uses them, checked once against
+        #: finite differences)
+        self.directional = directional
         self.v = binding.version
         self.name = name or binding.name
         self.n = int(n_states)
@@ -171,6 +181,15 @@ class ModelExchangeIntegrator:
         return self._method.n_jac
 
     @property
+    def jacobian(self) -> str | None:
+        """How the Rosenbrock method takes its Jacobian: "directional derivatives" (the
+        FMU's, checked), "finite differences", or None (no Jacobian taken yet)."""
+        st = getattr(self._method, "stepper", None)
+        if st is None or st.n_jac == 0:
+            return None
+        return "directional derivatives" if st.jvp is not None and st.jvp_checked else "finite differences"
+
+    @property
     def method(self) -> str:
         """The method integrating now: "dopri5" or "rosenbrock"."""
         return self._method.name
@@ -193,9 +212,10 @@ class ModelExchangeIntegrator:
         b = FmiBinding(fmu, version, name, error, lambda: holder["me"].time)
         n = (model_description.numberOfContinuousStates if version == 3
              else len(model_description.derivatives))
-        from .variables import derivative_sparsity
+        from .variables import derivative_sparsity, directional_derivative_refs
 
         settings.setdefault("sparsity", derivative_sparsity(model_description, int(n or 0)))
+        settings.setdefault("directional", directional_derivative_refs(model_description, int(n or 0)))
         me = cls(b, int(n or 0), int(model_description.numberOfEventIndicators or 0), name=name,
                  **settings)
         holder["me"] = me
@@ -260,6 +280,43 @@ class ModelExchangeIntegrator:
     def _set_states(self, t):
         if self.n:
             self._call(f"fmi{self.v}SetContinuousStates", self._xp, self._nx, t=t)
+
+    def _jvp_function(self):
+        """``jvp(t, x, seed, out)``: out = (d der / d x) seed at (t, x) from the FMU's
+        directional derivatives, or None (see ``directional``)."""
+        if self.directional is None or not self.n:
+            return None
+        states, ders = self.directional
+        n, v = self.n, self.v
+        fn = "fmi2GetDirectionalDerivative" if v == 2 else "fmi3GetDirectionalDerivative"
+        try:
+            self.b.bind([fn])
+        except AttributeError:  # declared but not exported: finite differences
+            log.info("%s: %s is declared but not in the binary; Jacobian by finite differences",
+                     self.name, fn)
+            return None
+        f = self.b.raw[fn]
+        known = (ctypes.c_uint32 * n)(*states)
+        unknown = (ctypes.c_uint32 * n)(*ders)
+        seed = np.zeros(n)
+        sens = np.zeros(n)
+        seed_p = seed.ctypes.data_as(POINTER(c_double))
+        sens_p = sens.ctypes.data_as(POINTER(c_double))
+        nn = c_size_t(n)
+        comp = self.b.comp
+
+        def jvp(t, x, direction, out):
+            self._x[:n] = x
+            self._set_time(t)
+            self._set_states(t)
+            seed[:] = direction
+            if v == 2:  # (c, unknowns, nUnknown, knowns, nKnown, dvKnown, dvUnknown)
+                st = f(comp, unknown, nn, known, nn, seed_p, sens_p)
+            else:  # (inst, unknowns, nUnknowns, knowns, nKnowns, seed, nSeed, sensitivity, nSensitivity)
+                st = f(comp, unknown, nn, known, nn, seed_p, nn, sens_p, nn)
+            self._chk(fn, st, t)
+            out[:] = sens
+        return jvp
 
     def _rhs(self, t, x, out):
         """Derivatives at (t, x) into ``out``."""
@@ -625,7 +682,8 @@ class _Rosenbrock:
         n = me.n
         self.me = me
         self.stepper = RosenbrockStep(me._rhs, n, me._nom[:n], me.rtol, me.atol,
-                                      sparsity=me.sparsity)
+                                      sparsity=me.sparsity, jvp=me._jvp_function(),
+                                      name=me.name)
         self.f0 = np.zeros(n)
         self.f1 = np.zeros(n)
 

@@ -31,8 +31,12 @@ from __future__ import annotations
 
 import math
 
+import logging
+
 import numpy as np
 from scipy.linalg import lapack
+
+log = logging.getLogger("cosim.fmu")
 
 __all__ = ["RosenbrockStep", "ERROR_EXPONENT", "column_groups"]
 
@@ -47,6 +51,21 @@ ERROR_EXPONENT = 1.0 / 3.0
 
 _EPS = float(np.finfo(float).eps)
 _SQRT_EPS = math.sqrt(_EPS)
+
+
+#: a directional derivative agrees with the finite-difference column when their
+#: difference is below this fraction of the column's largest entry: far above the
+#: difference error (~ sqrt(eps) relative, 1.5e-8, up to the curvature term), far below
+#: what a wrong derivative (a missing term, a sign) gives
+JVP_AGREEMENT = 1e-3
+
+
+def _columns_agree(J: np.ndarray, ref: np.ndarray) -> np.ndarray:
+    """Per column: |J - ref| <= JVP_AGREEMENT * max |ref| of the column (a zero column
+    must be matched to 1e-300)."""
+    scale = np.max(np.abs(ref), axis=0)
+    diff = np.max(np.abs(J - ref), axis=0)
+    return diff <= JVP_AGREEMENT * np.maximum(scale, 1e-300)
 
 
 def column_groups(pattern: np.ndarray) -> list[np.ndarray]:
@@ -77,6 +96,9 @@ class RosenbrockStep:
     ``rhs(t, x, out)`` writes f(t, x) [state units per second] into ``out``;
     ``sparsity`` (optional, (n, n) bool): which states each derivative depends on (the
     FMU's ModelStructure); columns are then perturbed in groups (:func:`column_groups`);
+    ``jvp`` (optional): the FMU's directional derivatives, used for J while they agree
+    with finite differences (checked at the 1st, 2nd, 4th, ... Jacobian, see
+    :meth:`_check_exact`); ``name`` labels the log line;
     ``rtol``, ``atol`` and ``nominal`` (array of n, read at each Jacobian: atol times
     nominal is each state's absolute tolerance) scale the Jacobian's perturbations
     (see the module docstring). Call
@@ -85,9 +107,15 @@ class RosenbrockStep:
     """
 
     def __init__(self, rhs, n: int, nominal: np.ndarray, rtol: float, atol: float,
-                 sparsity: np.ndarray | None = None):
+                 sparsity: np.ndarray | None = None, jvp=None, name: str = "fmu"):
         self.rhs = rhs
         self.n = n
+        self.name = name
+        #: jvp(t, x, seed, out): the FMU's directional derivative J seed, or None;
+        #: jvp_checked: None until compared with finite differences, then True/False
+        self.jvp = jvp
+        self.jvp_checked: bool | None = None
+        self._n_exact = 0
         # columns perturbed together (Curtis, Powell & Reid 1974): states no derivative
         # depends on jointly share one derivative call; None = one call per state
         self.groups = column_groups(sparsity) if sparsity is not None else None
@@ -109,40 +137,97 @@ class RosenbrockStep:
         self._fresh = False
 
     def _jacobian(self, t: float, x: np.ndarray, f0: np.ndarray, h: float) -> None:
-        """J = df/dx by forward differences (increments: module docstring), df/dt
-        with the step sqrt(eps) * max(|t|, 1 s)."""
+        """J = df/dx (the FMU's directional derivatives, or forward differences:
+        increments in the module docstring), df/dt by a forward difference with the
+        step sqrt(eps) * max(|t|, 1 s)."""
         J, fp = self._J, self._fp
-        scale = self.rtol * np.abs(x) + self.atol * self.nominal
-        fnorm = math.sqrt(float(np.mean((f0 / scale) ** 2))) if np.all(scale > 0) else 0.0
-        min_inc = 1000.0 * abs(h) * _EPS * self.n * fnorm if fnorm > 0 else 1.0
-        xp = x.copy()
-        if self.groups is None:
-            for j in range(self.n):
-                d = max(_SQRT_EPS * abs(x[j]), min_inc * scale[j]) or _SQRT_EPS * self.nominal[j]
-                xp[j] = x[j] + d
-                d = xp[j] - x[j]  # the perturbation actually represented
-                self.rhs(t, xp, fp)
-                J[:, j] = (fp - f0) / d
-                xp[j] = x[j]
+        if self.jvp is not None and self.jvp_checked is not False:
+            self._exact_columns(t, x, J)
+            self._n_exact += 1
+            # checked against differences at the 1st, 2nd, 4th, 8th, ... Jacobian: one
+            # point can hide a wrong derivative (a missing term that vanishes there)
+            if (self._n_exact & (self._n_exact - 1)) == 0:  # a power of two
+                self.jvp_checked = self._check_exact(t, x, f0, h, J)
         else:
-            J.fill(0.0)  # entries outside the declared pattern are structural zeros
-            for cols in self.groups:
-                d = np.maximum(_SQRT_EPS * np.abs(x[cols]), min_inc * scale[cols])
-                d = np.where(d > 0.0, d, _SQRT_EPS * self.nominal[cols])
-                xp[cols] = x[cols] + d
-                d = xp[cols] - x[cols]
-                self.rhs(t, xp, fp)
-                df = fp - f0
-                for j, dj in zip(cols, d):
-                    rows = self._rows[j]
-                    J[rows, j] = df[rows] / dj
-                xp[cols] = x[cols]
+            self._difference_columns(t, x, f0, h, J)
         dt = _SQRT_EPS * max(abs(t), 1.0)
         dt = (t + dt) - t
         self.rhs(t + dt, x, fp)
         self._ft[:] = (fp - f0) / dt
         self.n_jac += 1
         self._fresh = True
+
+    def _exact_columns(self, t, x, J) -> None:
+        """J from jvp: one call per group of independent columns (or per column)."""
+        n, seed, out = self.n, np.zeros(self.n), self._fp
+        if self.groups is None:
+            for j in range(n):
+                seed[j] = 1.0
+                self.jvp(t, x, seed, out)
+                J[:, j] = out
+                seed[j] = 0.0
+            return
+        J.fill(0.0)
+        for cols in self.groups:
+            seed[cols] = 1.0
+            self.jvp(t, x, seed, out)
+            for j in cols:
+                rows = self._rows[j]
+                J[rows, j] = out[rows]
+            seed[cols] = 0.0
+
+    def _increments(self, x, f0, h) -> np.ndarray:
+        """Forward-difference increments of the states (module docstring)."""
+        scale = self.rtol * np.abs(x) + self.atol * self.nominal
+        fnorm = math.sqrt(float(np.mean((f0 / scale) ** 2))) if np.all(scale > 0) else 0.0
+        min_inc = 1000.0 * abs(h) * _EPS * self.n * fnorm if fnorm > 0 else 1.0
+        d = np.maximum(_SQRT_EPS * np.abs(x), min_inc * scale)
+        return np.where(d > 0.0, d, _SQRT_EPS * self.nominal)
+
+    def _difference_columns(self, t, x, f0, h, J, d=None) -> None:
+        """J by forward differences with increments ``d`` (default :meth:`_increments`)."""
+        fp = self._fp
+        if d is None:
+            d = self._increments(x, f0, h)
+        xp = x.copy()
+        if self.groups is None:
+            for j in range(self.n):
+                xp[j] = x[j] + d[j]
+                dj = xp[j] - x[j]  # the perturbation actually represented
+                self.rhs(t, xp, fp)
+                J[:, j] = (fp - f0) / dj
+                xp[j] = x[j]
+            return
+        J.fill(0.0)  # entries outside the declared pattern are structural zeros
+        for cols in self.groups:
+            xp[cols] = x[cols] + d[cols]
+            dc = xp[cols] - x[cols]
+            self.rhs(t, xp, fp)
+            df = fp - f0
+            for j, dj in zip(cols, dc):
+                rows = self._rows[j]
+                J[rows, j] = df[rows] / dj
+            xp[cols] = x[cols]
+
+    def _check_exact(self, t, x, f0, h, J) -> bool:
+        """The FMU's Jacobian ``J`` against finite differences, column by column: with
+        the step's increments and with sqrt(eps) max(|x|, nominal) (where one of them
+        is spoilt by rounding, a tiny state or curvature, the other is not); a column
+        agrees with either (:func:`_columns_agree`). False: ``J`` is replaced by the first."""
+        fd1, fd2 = np.empty_like(J), np.empty_like(J)
+        self._difference_columns(t, x, f0, h, fd1)
+        self._difference_columns(t, x, f0, h, fd2,
+                                 d=_SQRT_EPS * np.maximum(np.abs(x), self.nominal))
+        ok = _columns_agree(J, fd1) | _columns_agree(J, fd2)
+        if np.all(ok) and np.all(np.isfinite(J)):
+            return True
+        j = int(np.argmin(ok)) if not np.all(ok) else 0
+        log.warning("%s: the FMU's directional derivatives disagree with finite differences "
+                    "at t = %.9g s (state %d: %s against %s); the Jacobian is taken by finite "
+                    "differences from here on", self.name, t, j, np.array2string(J[:, j], precision=4),
+                    np.array2string(fd1[:, j], precision=4))
+        J[:] = fd1
+        return False
 
     def step(self, t: float, x: np.ndarray, h: float, f0: np.ndarray):
         """One RODAS3 step of h [s] from (t, x) with f0 = f(t, x); returns (x_new,

@@ -180,3 +180,24 @@ def derivative_sparsity(md, n_states: int):
             if j is not None:  # inputs and parameters are not states
                 pattern[i, j] = True
     return pattern
+
+
+def directional_derivative_refs(md, n_states: int):
+    """(state value references, derivative value references), in state-vector order,
+    for ``fmiXGetDirectionalDerivative`` (knowns = states, unknowns = their derivatives),
+    when the model description says the FMU provides directional derivatives; None
+    otherwise (or for array states)."""
+    iface = getattr(md, "modelExchange", None)
+    if iface is None or not getattr(iface, "providesDirectionalDerivative", False):
+        return None
+    ders = list(getattr(md, "derivatives", None) or [])
+    if len(ders) != n_states or n_states == 0:
+        return None
+    states, derivatives = [], []
+    for u in ders:
+        v = u.variable
+        if v is None or getattr(v, "dimensions", None) or v.derivative is None:
+            return None
+        derivatives.append(int(v.valueReference))
+        states.append(int(v.derivative.valueReference))
+    return states, derivatives
