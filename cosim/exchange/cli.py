@@ -23,6 +23,8 @@ FOREIGN = {
     "ecm2rc_variant": ("models/foreign/ecm2rc/ThermalEcm2RCVariant.py",
                        "models/foreign/ecm2rc/ThermalEcm2RCVariant.toml"),
     "nmc811": ("models/foreign/nmc811/Nmc811Ecm.py", "models/foreign/nmc811/Nmc811Ecm.toml"),
+    "lfp_hyst": ("models/foreign/lfp_hyst/LfpHysteresisEcm.py",
+                 "models/foreign/lfp_hyst/LfpHysteresisEcm.toml"),
 }
 #: extra files a slave script imports (packed into the FMU's resources)
 FOREIGN_PROJECT_FILES = {"ecm2rc_variant": ("models/foreign/ecm2rc/ThermalEcm2RC.py",)}

@@ -45,6 +45,9 @@ PLANTS = {
                    FOREIGN / "pybamm_lfp" / "PybammSPMeLFP_truth.toml"),
     "nmc811": (FOREIGN / "nmc811" / "Nmc811Ecm.py", (), FOREIGN / "nmc811" / "Nmc811Ecm.toml",
                FOREIGN / "nmc811" / "Nmc811Ecm_truth.toml"),
+    "lfp_hyst": (FOREIGN / "lfp_hyst" / "LfpHysteresisEcm.py", (),
+                 FOREIGN / "lfp_hyst" / "LfpHysteresisEcm.toml",
+                 FOREIGN / "lfp_hyst" / "LfpHysteresisEcm_truth.toml"),
 }
 #: acceptance bounds of issue 11
 BOUNDS = {"capacity_rel": 0.01, "R0_rel": 0.05, "mCp_rel": 0.05, "hA_rel": 0.05, "ocv_rms_mV": 5.0,

@@ -15,7 +15,7 @@ own model, by running the slave class directly - not through the master):
 * ``soc``, ``ocv_V``: the OCV curve at 25 degC; ``dOCV_dT_mV_per_K``: the temperature
   coefficient of the rest voltage (zero where the plant's OCV does not depend on T).
 
-Run: ``python models/foreign/truth.py [ecm2rc_variant|nmc811|pybamm_lfp ...]``.
+Run: ``python models/foreign/truth.py [ecm2rc_variant|nmc811|pybamm_lfp|lfp_hyst ...]``.
 """
 import os
 import sys
@@ -30,7 +30,7 @@ def _arr(v, fmt="%.6g"):
     return "[" + ",\n    ".join(", ".join(items[i:i + 10]) for i in range(0, len(items), 10)) + "]"
 
 
-def _write(path: Path, name: str, d: dict, source: str) -> Path:
+def _write(path: Path, name: str, d: dict, source: str, extra: str = "") -> Path:
     text = f"""# True parameters of the foreign test plant {name} (written by models/foreign/truth.py).
 # For tests and studies only: the controller never reads this file.
 # {source}
@@ -46,7 +46,7 @@ V_max_V = {d['V_max_V']}
 soc = {_arr(d['soc'], '%.4f')}
 ocv_V = {_arr(d['ocv_V'], '%.6f')}
 dOCV_dT_mV_per_K = {_arr(d['mu_mV'], '%.6f')}
-"""
+{extra}"""
     path.write_text(text)
     return path
 
@@ -127,7 +127,38 @@ def pybamm_lfp():
                   "temperature dependence in Prada2013; R_series_ohm = 0: not a lumped parameter.")
 
 
-PLANTS = {"ecm2rc_variant": ecm2rc_variant, "nmc811": nmc811, "pybamm_lfp": pybamm_lfp}
+def lfp_hyst():
+    """OCV = OCV0, the mean of the two hysteresis branches (what a pseudo-OCV from a slow
+    charge and discharge estimates); the capacity between the OCV0 limits; R0 from a 1C
+    charge step of a cell at rest on its discharge branch (the plant's start state)."""
+    sys.path.insert(0, str(HERE / "lfp_hyst"))
+    import LfpHysteresisEcm as mod
+
+    s = mod.LfpHysteresisEcm(instance_name="truth")
+    s.initial_soc, s.initial_temp, s.ambient_temp = 50.0, 25.0, 25.0
+    s.exit_initialization_mode()
+    Q = s.capacity_Ah * 3600.0
+    v0 = s._v_t()
+    soc0 = s.soc
+    s.cell_current = Q / 3600.0  # 1C charge (positive on charge in this FMU)
+    s.do_step(0.0, 1.0)
+    docv = s._ocv(s.soc, s.T) - s._ocv(soc0, T25)
+    r0 = (s._v_t() - v0 - docv) / s.cell_current
+    n = len(mod._OCV0_V) - 1
+    soc = [k / n for k in range(n + 1)]
+    d = dict(capacity_C=Q, R0_ohm=r0, R_series_ohm=s.R0_25, mCp_J_per_K=s.m_cp, hA_W_per_K=s.hA,
+             V_min_V=2.0, V_max_V=3.6, soc=soc, ocv_V=list(mod._OCV0_V),
+             mu_mV=[mod.mu(x) * 1e3 for x in soc])
+    return _write(HERE / "lfp_hyst" / "LfpHysteresisEcm_truth.toml", "LfpHysteresisEcm", d,
+                  f"OCV = OCV0, the mean of the hysteresis branches (+-{s.M_hyst * 1e3:g} mV); it spans "
+                  "2.0-3.6 V, so the window capacity is the model's capacity\n# (the branches "
+                  "reach the limits within 0.1 % of it); R0 includes the hysteresis state's 1 s move.",
+                  f"# OCV hysteresis (Plett one-state): M [mV], rate gamma [1]\nhysteresis_mV = "
+                  f"{s.M_hyst * 1e3:.8g}\nhysteresis_gamma = {s.gamma_hyst:.8g}\n")
+
+
+PLANTS = {"ecm2rc_variant": ecm2rc_variant, "nmc811": nmc811, "pybamm_lfp": pybamm_lfp,
+          "lfp_hyst": lfp_hyst}
 
 if __name__ == "__main__":
     os.environ.setdefault("PYBAMM_DISABLE_TELEMETRY", "true")
