@@ -19,6 +19,9 @@ thermal     10 s    at rest: heater (fault-heat input, 1 W) on until T settles, 
 pulses      1 s     at SOC 0.2, 0.5, 0.7 (via [initial.SOC]; else positioned by charge
                     counting): rest 120 s, 1C charge pulse 900 s, rest 1800 s; and, where
                     the plant has a coolant input, at +10 K: rest 120 s, 1C 60 s, rest 60 s
+hysteresis  30 s    at SOC 0.5: 1C discharge by 10 % of Q, 1C charge back (SOC 0.5 reached
+                    from below), rest 4 h; 1C charge by 10 %, 1C discharge back (from
+                    above), rest 4 h
 entropy     60 s    rest voltage at SOC 0.1 ... 0.9 at two temperatures
 ==========  ======  =====================================================================
 
@@ -27,7 +30,13 @@ charge between the low-rate CV ends; pseudo-OCV = mean of the low-rate charge an
 curves; R0 = resistance 1 s after a current step (the controller's period); the best
 one-RC pair (and the gain a second pair would bring) on the pulses; m*cp and h*A from the
 heater/coolant steps; dOCV/dT from the rest voltages (zeros and a warning where the rest
-voltage does not change with temperature). I_probe = I_charge_max / 8 (the coarse
+voltage does not change with temperature); the OCV hysteresis M = half the difference of
+the two rest voltages at SOC 0.5 (approached from below and from above; e.g. Plett,
+Battery Management Systems Vol. I, Sec. 2.7): where it is resolved (above 0.5 mV and
+above 3 x what the rests left of the relaxation), the pulse fits carry a hysteresis term
+(which does not relax at rest; without it the RC fit takes it as a large slow RC pair)
+and the cell file's ocv_error_mV includes M (the controller's model has no hysteresis:
+its rest voltage is off by up to M). I_probe = I_charge_max / 8 (the coarse
 cycle that finds the capacity for the low rate; one 30 s step at I_probe moves a cell
 with a 4C rating by 0.4 % SOC).
 
@@ -52,14 +61,15 @@ from typing import Mapping
 import numpy as np
 
 from cosim.exchange.identify_experiments import ExperimentError, Phase, Run, run_phases
-from cosim.exchange.identify_fits import (OcvFit, PulseFit, RcFit, ThermalFit, fit_rc,
-                                          fit_thermal, joule_heat, pseudo_ocv, pulse_r0)
+from cosim.exchange.identify_fits import (HysteresisFit, OcvFit, PulseFit, RcFit, ThermalFit,
+                                          fit_hysteresis, fit_rc, fit_rc_hysteresis, fit_thermal,
+                                          joule_heat, pseudo_ocv, pulse_r0)
 from cosim.exchange.portmap import LIMIT_KEYS, PlantMap, PortMapError
 
 __all__ = ["identify", "Identification", "IdentificationError", "resolve_limits", "STEPS"]
 
 #: base step [s] of each experiment
-STEPS = {"slow": 30.0, "thermal": 10.0, "pulse": 1.0, "entropy": 60.0}
+STEPS = {"slow": 30.0, "thermal": 10.0, "pulse": 1.0, "entropy": 60.0, "hysteresis": 30.0}
 PULSE_SOCS = (0.2, 0.5, 0.7)
 #: pulse and relaxation [s] at the reference temperature (the RC fit: a 1C pulse about as
 #: long as the CC part of a fast charge, so that the one-RC pair describes the
@@ -68,6 +78,12 @@ PULSE_S, RELAX_S = 900.0, 1800.0
 PULSE_T2_S, RELAX_T2_S = 60.0, 60.0
 ENTROPY_SOCS = (0.1, 0.3, 0.5, 0.7, 0.9)
 HEATER_W = 1.0
+#: hysteresis test: SOC, charge moved before each approach [fraction of Q] (10 % is >> the
+#: 0.5-2 % over which LFP hysteresis settles: 1/gamma for gamma 50-200), rest after each
+#: approach [s] (4 h: 5 time constants of a 2600 s diffusion RC pair), the window over
+#: which the rest's remaining drift is measured [s], and the resolution floor [V] (5 x the
+#: ~0.1 mV of a cell-lab voltage channel)
+HYST_SOC, HYST_MOVE, HYST_REST_S, HYST_WINDOW_S, HYST_FLOOR_V = 0.5, 0.10, 4 * 3600.0, 900.0, 5e-4
 COOLANT_STEP_K = 10.0
 SLOW_RATE_H = 20.0
 #: a rest-voltage change below this over the temperature step counts as "no entropic
@@ -107,6 +123,7 @@ class Identification:
     pulse_desc: str = ""
     rc1: RcFit | None = None
     rc2: RcFit | None = None
+    hysteresis: HysteresisFit | None = None
     arrhenius_K: float | None = None
     mu_table: np.ndarray | None = None
     entropy_points: list = field(default_factory=list)
@@ -144,6 +161,9 @@ class Identification:
                "R1_ohm": None if self.rc1 is None else self.rc1.R[0],
                "rc1_rms_mV": None if self.rc1 is None else self.rc1.rms_V * 1e3,
                "rc2_rms_mV": None if self.rc2 is None else self.rc2.rms_V * 1e3,
+               "hysteresis_mV": None if self.hysteresis is None else self.hysteresis.M_V * 1e3,
+               "hysteresis_detected": None if self.hysteresis is None else self.hysteresis.detected,
+               "hysteresis_gamma": None if self.rc1 is None else self.rc1.hyst_gamma,
                "arrhenius_K": self.arrhenius_K, "entropy_identified": self.entropy_identified,
                "wall_s": self.wall_s, "sim_hours": self.sim_hours, "steps": self.n_steps}
         return out
@@ -245,6 +265,7 @@ def identify(fmu: str | os.PathLike | None, pmap: PlantMap | str | os.PathLike,
     try:
         _slow(ident, pmap, fmu, st, record, say, fail)
         _thermal(ident, pmap, fmu, st, record, say, fail)
+        _hysteresis(ident, pmap, fmu, st, record, say)
         _pulses(ident, pmap, fmu, st, record, say, fail, pulse_socs)
         _entropy(ident, pmap, fmu, st, record, say, fail, entropy_socs)
     except IdentificationError:
@@ -455,8 +476,13 @@ def _pulses(ident, pmap, fmu, st, record, say, fail, socs):
     ident.pulse_ref = min(ident.pulses_T1, key=lambda p: abs(p.soc0 - 0.5))
     ident.pulse_desc = (f"1C charge for {PULSE_S:.0f} s then {RELAX_S:.0f} s rest at SOC "
                         f"{', '.join(f'{p.soc0:.2f}' for p in ident.pulses_T1)}")
-    ident.rc1 = fit_rc(ident.pulses_T1, 1)
-    ident.rc2 = fit_rc(ident.pulses_T1, 2)
+    h = ident.hysteresis
+    if h is not None and h.detected:
+        ident.rc1 = fit_rc_hysteresis(ident.pulses_T1, Q, 1)
+        ident.rc2 = fit_rc_hysteresis(ident.pulses_T1, Q, 2, gamma=ident.rc1.hyst_gamma)
+    else:
+        ident.rc1 = fit_rc(ident.pulses_T1, 1)
+        ident.rc2 = fit_rc(ident.pulses_T1, 2)
     if len(Ts) == 2:
         Bs = []
         for s in range(len(socs)):
@@ -464,6 +490,31 @@ def _pulses(ident, pmap, fmu, st, record, say, fail, socs):
             Bs.append(math.log(p1.R0 / p2.R0) / (1.0 / p1.T_K - 1.0 / p2.T_K))
         ident.arrhenius_K = float(np.mean(Bs))
     say(f"pulses: R0 = {ident.pulse_ref.R0 * 1e3:.3f} mOhm, 1 RC tau = {ident.rc1.tau[0]:.1f} s")
+
+
+def _hysteresis(ident, pmap, fmu, st, record, say):
+    """Rest voltage at HYST_SOC approached from below and from above (module docstring)."""
+    Q = ident.ocv.capacity_C
+    I1C = Q / 3600.0
+    dq = HYST_MOVE * Q
+    has_soc = pmap.has("initial", "SOC")
+    rest = dict(max_s=HYST_REST_S)
+    phases = ([] if has_soc else _position(pmap, ident, HYST_SOC, I1C)) + [
+        Phase("rest0", "rest", max_s=120.0),
+        Phase("down1", "charge", current=I1C, charge_C=dq, max_s=2 * dq / I1C),
+        Phase("up1", "charge", current=-I1C, charge_C=dq, max_s=2 * dq / I1C),
+        Phase("rest_up", "rest", **rest),
+        Phase("up2", "charge", current=-I1C, charge_C=dq, max_s=2 * dq / I1C),
+        Phase("down2", "charge", current=I1C, charge_C=dq, max_s=2 * dq / I1C),
+        Phase("rest_down", "rest", **rest)]
+    say(f"hysteresis: rest voltage at SOC {HYST_SOC:g} from below and from above")
+    run = run_phases(pmap, fmu, f"hysteresis SOC {HYST_SOC:.1f}", phases, st["hysteresis"],
+                     T_inf0=ident.T_inf0, soc0=HYST_SOC if has_soc else None,
+                     T0=ident.T_inf0 if pmap.has("initial", "T") else None,
+                     v_guard=(ident.limits["V_min_V"] - 0.5, ident.limits["V_max_V"] + 0.5))
+    record(run)
+    ident.hysteresis = h = fit_hysteresis(run, HYST_SOC, HYST_MOVE, HYST_FLOOR_V, HYST_WINDOW_S)
+    say(f"hysteresis: M = {h.M_V * 1e3:.3f} mV ({'resolved' if h.detected else 'not resolved'})")
 
 
 def _entropy(ident, pmap, fmu, st, record, say, fail, socs):

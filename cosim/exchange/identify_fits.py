@@ -17,8 +17,9 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy import optimize
 
-__all__ = ["OcvFit", "PulseFit", "RcFit", "ThermalFit", "pseudo_ocv", "pulse_r0", "fit_rc",
-           "fit_thermal", "joule_heat", "ocv_inverse"]
+__all__ = ["OcvFit", "PulseFit", "RcFit", "ThermalFit", "HysteresisFit", "pseudo_ocv", "pulse_r0",
+           "fit_rc", "fit_rc_hysteresis", "fit_hysteresis", "hysteresis_response", "fit_thermal",
+           "joule_heat", "ocv_inverse"]
 
 
 # ---- capacity and pseudo-OCV -------------------------------------------------------------
@@ -175,12 +176,16 @@ def pulse_r0(run, soc_tab, ocv_tab, Q: float, label: str = "", soc0: float | Non
 @dataclass
 class RcFit:
     """Best fit of n RC pairs (R0 of each pulse fixed): ``R`` [Ohm], ``tau`` [s] (same for
-    all pulses), ``rms_V`` residual RMS [V], ``n_samples``."""
+    all pulses), ``rms_V`` residual RMS [V], ``n_samples``; with a hysteresis term
+    (:func:`fit_rc_hysteresis`) also its rate ``hyst_gamma`` [1] and the hysteresis
+    voltage change of each pulse ``hyst_amp_V`` [V] (None / () without)."""
 
     R: tuple[float, ...]
     tau: tuple[float, ...]
     rms_V: float
     n_samples: int
+    hyst_gamma: float | None = None
+    hyst_amp_V: tuple[float, ...] = ()
 
     @property
     def C(self) -> tuple[float, ...]:
@@ -242,6 +247,123 @@ def fit_rc(pulses: list[PulseFit], n_rc: int = 1, tau_range=(2.0, 20000.0)) -> R
     R, rms, n = _ls(pulses, taus)
     order = np.argsort(taus)
     return RcFit(tuple(float(R[i]) for i in order), tuple(float(taus[i]) for i in order), rms, n)
+
+
+# ---- OCV hysteresis -------------------------------------------------------------------------
+@dataclass
+class HysteresisFit:
+    """Rest voltages at one SOC approached from below (after a charge: V_up) and from above
+    (after a discharge: V_down), each after a long rest [V]. ``M_V`` = (V_up - V_down)/2:
+    the hysteresis voltage (half the gap between the charge and the discharge branch);
+    ``drift_V``: the largest change of the voltage over the last ``window_s`` of either rest
+    (what the relaxation had left); ``detected``: M_V is above ``floor_V`` and above 3 x the
+    drift (a gap that is neither resolution nor unfinished relaxation)."""
+
+    soc: float
+    move: float
+    V_up: float
+    V_down: float
+    drift_V: float
+    rest_s: float
+    window_s: float
+    floor_V: float
+
+    @property
+    def M_V(self) -> float:
+        return 0.5 * (self.V_up - self.V_down)
+
+    @property
+    def detected(self) -> bool:
+        return self.M_V > self.floor_V and self.M_V > 3.0 * self.drift_V
+
+
+def fit_hysteresis(run, soc: float, move: float, floor_V: float, window_s: float) -> HysteresisFit:
+    """:class:`HysteresisFit` of the rests "rest_up" and "rest_down" of ``run``."""
+    drift, ends = 0.0, []
+    for ph in ("rest_up", "rest_down"):
+        a, b = run.span(ph)
+        V = run.V[a:b + 1]  # V[b]: after the last rest step
+        k = max(0, len(V) - 1 - int(round(window_s / run.step_s)))
+        drift = max(drift, abs(float(V[-1] - V[k])))
+        ends.append(float(V[-1]))
+    a, b = run.span("rest_up")
+    return HysteresisFit(soc, move, ends[0], ends[1], drift, (b - a) * run.step_s, window_s, floor_V)
+
+
+def hysteresis_response(p: PulseFit, Q: float, gamma: float) -> np.ndarray:
+    """Overpotential shape of Plett's one-state hysteresis over pulse ``p`` (samples 1..N):
+    h' = -|gamma I / Q| (h + sgn I) moves h exponentially in the charge passed q(t), so the
+    rest voltage changes by A (1 - exp(-gamma q / Q)) (A >= 0 the change of M h from the
+    pulse's start branch); as overpotential (OCV - V_t) it has the sign of the current.
+    (G. L. Plett, Battery Management Systems Vol. I, Sec. 2.7.)"""
+    q = np.cumsum(np.abs(p.I_seq)) * p.step_s
+    return np.sign(p.I) * -np.expm1(-gamma * q / Q)
+
+
+def _unit_response_fast(I_seq, h, tau):
+    """:func:`_unit_response` (samples 1..N) as a linear filter (same recursion)."""
+    from scipy.signal import lfilter
+
+    a = math.exp(-h / tau)
+    return lfilter([1.0 - a], [1.0, -a], np.asarray(I_seq, dtype=float))
+
+
+def fit_rc_hysteresis(pulses: list[PulseFit], Q: float, n_rc: int = 1, tau_range=(2.0, 20000.0),
+                      gamma_range=(5.0, 1000.0), gamma: float | None = None) -> RcFit:
+    """As :func:`fit_rc`, with a hysteresis term per pulse (:func:`hysteresis_response`,
+    its amplitude >= 0 fitted per pulse by the same non-negative least squares: each pulse
+    starts from its own branch): the time constants and the hysteresis rate ``gamma`` by a
+    log grid search refined with Nelder-Mead, or with ``gamma`` given, only the taus.
+    ``Q`` [C] is the identified capacity. The hysteresis change does not relax at rest,
+    which an RC pair cannot describe: without this term the fit takes it as a large, slow
+    RC pair."""
+    lo, hi = math.log(tau_range[0]), math.log(tau_range[1])
+    glo, ghi = math.log(gamma_range[0]), math.log(gamma_range[1])
+    ys = np.concatenate([p.eta[1:] - p.R0 * p.I_seq for p in pulses])
+    rows = np.cumsum([0] + [len(p.I_seq) for p in pulses])
+    cache: dict = {}
+
+    def rc_cols(tau):
+        key = round(tau, 12)
+        if key not in cache:
+            cache[key] = np.concatenate([_unit_response_fast(p.I_seq, p.step_s, tau) for p in pulses])
+        return cache[key]
+
+    def hyst_cols(g):
+        H = np.zeros((rows[-1], len(pulses)))
+        for j, p in enumerate(pulses):
+            H[rows[j]:rows[j + 1], j] = hysteresis_response(p, Q, g)
+        return H
+
+    def solve(taus, g):
+        A = np.column_stack([rc_cols(t) for t in taus] + [hyst_cols(g)])
+        x, _ = optimize.nnls(A, ys)
+        r = ys - A @ x
+        return x, float(np.sqrt(np.mean(r ** 2)))
+
+    grid = np.linspace(lo, hi, 25)
+    ggrid = [math.log(gamma)] if gamma is not None else list(np.linspace(glo, ghi, 9))
+    cands = [(g,) for g in grid] if n_rc == 1 else [(g1, g2) for i, g1 in enumerate(grid) for g2 in grid[i + 2:]]
+    best = None
+    for c in cands:
+        for lg in ggrid:
+            _, rms = solve([math.exp(x) for x in c], math.exp(lg))
+            if best is None or rms < best[0]:
+                best = (rms, c, lg)
+
+    def unpack(v):
+        lt = np.clip(v[:n_rc], lo, hi)
+        lg = math.log(gamma) if gamma is not None else float(np.clip(v[n_rc], glo, ghi))
+        return [math.exp(x) for x in lt], math.exp(lg)
+
+    x0 = np.array(list(best[1]) + ([] if gamma is not None else [best[2]]))
+    res = optimize.minimize(lambda v: solve(*unpack(v))[1], x0, method="Nelder-Mead",
+                            options={"xatol": 1e-3, "fatol": 1e-9, "maxiter": 300})
+    taus, g = unpack(res.x)
+    x, rms = solve(taus, g)
+    order = np.argsort(taus)
+    return RcFit(tuple(float(x[i]) for i in order), tuple(float(taus[i]) for i in order), rms, len(ys),
+                 float(g), tuple(float(v) for v in x[n_rc:]))
 
 
 # ---- thermal ---------------------------------------------------------------------------------

@@ -41,6 +41,24 @@ def write_cell_file(path: Path, ident) -> Path:
                for k in lim}
     rc2 = ident.rc2
     gain = (1.0 - rc2.rms_V / rc.rms_V) * 100.0 if rc.rms_V > 0 else 0.0
+    hy = ident.hysteresis
+    hyst_on = hy is not None and hy.detected and rc.hyst_gamma is not None
+    # with hysteresis the estimator models it (hysteresis_mV, hysteresis_gamma below):
+    # the model error left is the fit's residual (with its hysteresis term)
+    ocv_error_V = math.hypot(rc.rms_V, ocv.error_V)
+    hyst_err_note = (" (the pulse fit with its hysteresis term: the\n# estimator models the "
+                     "hysteresis, hysteresis_mV and hysteresis_gamma below)" if hyst_on else "")
+    hyst_tables = (f"""# hysteresis_mV: OCV hysteresis identified from {src}: half the difference of the rest
+# voltages at SOC {hy.soc:g} after a charge and after a discharge ({hy.rest_s / 3600:g} h rests, drift left
+# {hy.drift_V * 1e3:.3f} mV); the rest voltage is OCV + M h, h in [-1, 1] the branch (Plett's one-state model).
+hysteresis_mV = {hy.M_V * 1e3:.4f}
+# hysteresis_gamma: rate of h per unit of charge passed / capacity, identified from {src}: the
+# pulse fits' hysteresis term (h' = -|gamma I / Q| (h + sgn I)).
+hysteresis_gamma = {rc.hyst_gamma:.5g}
+""" if hyst_on else "")
+    hyst_rc_note = (f"\n# The pulse fits carry an OCV hysteresis term (rate gamma = {rc.hyst_gamma:.4g}, "
+                    f"change per pulse\n# {', '.join(f'{a * 1e3:.2f}' for a in rc.hyst_amp_V)} mV), which "
+                    f"does not relax at rest." if rc.hyst_gamma is not None else "")
     mu_note = ("identified from the change of the rest voltage with temperature "
                f"({ident.entropy_note})" if ident.entropy_identified else
                f"ZEROS: {ident.entropy_note}")
@@ -58,7 +76,7 @@ name = "{c['name']}"
 capacity_C = {ocv.capacity_C:.8g}
 # R1*C1 [s]: identified from {src}: best one-RC fit of {len(ident.pulses_T1)} current pulse(s)
 # ({ident.pulse_desc}), fit residual {rc.rms_V * 1e3:.3f} mV RMS; a second RC pair
-# would give {rc2.rms_V * 1e3:.3f} mV ({gain:.0f} % less; taus {rc2.tau[0]:.4g} s, {rc2.tau[1]:.4g} s).
+# would give {rc2.rms_V * 1e3:.3f} mV ({gain:.0f} % less; taus {rc2.tau[0]:.4g} s, {rc2.tau[1]:.4g} s).{hyst_rc_note}
 tau_RC_s = {rc.tau[0]:.8g}
 # C1 [F]: identified from {src}: same fit (R1 = {rc.R[0]:.6g} Ohm).
 C1_F = {rc.C[0]:.8g}
@@ -104,9 +122,9 @@ T_safe_max_K = {lim['T_safe_max_K']}
 # from {src}: the one-RC model's residual on the 1C pulses ({rc.rms_V * 1e3:.3f} mV RMS:
 # polarisation it does not describe reads as an OCV bias while charging) and the table's
 # own uncertainty ({ocv.error_V * 1e3:.3f} mV: RMS deviation of the low-rate half gap from
-# its median over SOC 0.05-0.95), in quadrature.
-ocv_error_mV = {math.hypot(rc.rms_V, ocv.error_V) * 1e3:.4f}
-soc = {_arr(ocv.soc, '%.2f')}
+# its median over SOC 0.05-0.95){hyst_err_note}, in quadrature.
+ocv_error_mV = {ocv_error_V * 1e3:.4f}
+{hyst_tables}soc = {_arr(ocv.soc, '%.2f')}
 ocv_V = {_arr(ocv.ocv, '%.6f')}
 dOCV_dT_mV_per_K = {_arr(ident.mu_table * 1e3, '%.5f')}
 
@@ -120,11 +138,25 @@ rc1_rms_mV = {rc.rms_V * 1e3:.6g}
 rc2_rms_mV = {rc2.rms_V * 1e3:.6g}
 rc2_R_ohm = {_arr(rc2.R, '%.6g')}
 rc2_tau_s = {_arr(rc2.tau, '%.6g')}
-"""
+{_hyst_lines(ident)}"""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     path.write_text(text)
     return path
+
+
+def _hyst_lines(ident) -> str:
+    """[identified] lines of the hysteresis test (empty when it did not run)."""
+    h = ident.hysteresis
+    if h is None:
+        return ""
+    out = (f"# OCV hysteresis: rest voltages at SOC {h.soc:g} after a charge / a discharge "
+           f"(each after {h.rest_s / 3600:g} h rest)\n"
+           f"hysteresis_mV = {h.M_V * 1e3:.6g}\nhysteresis_resolved = {'true' if h.detected else 'false'}\n"
+           f"hysteresis_rest_drift_mV = {h.drift_V * 1e3:.6g}\n")
+    if ident.rc1 is not None and ident.rc1.hyst_gamma is not None:
+        out += f"hysteresis_gamma = {ident.rc1.hyst_gamma:.6g}\n"
+    return out
 
 
 def _fig_ocv(ident, out: Path):
@@ -145,7 +177,7 @@ def _fig_ocv(ident, out: Path):
 
 def _fig_pulses(ident, out: Path):
     from cosim import plots
-    from cosim.exchange.identify_fits import _unit_response
+    from cosim.exchange.identify_fits import _unit_response, hysteresis_response
 
     fig, ax = plots.panels(1, title=f"Current pulses of {ident.fmu.name}: overpotential and fits")
     for p in ident.pulses:
@@ -154,6 +186,10 @@ def _fig_pulses(ident, out: Path):
             model = p.R0 * np.concatenate([[0.0], p.I_seq])
             for R, tau in zip(fit.R, fit.tau):
                 model = model + R * _unit_response(p.I_seq, p.step_s, tau)
+            if fit.hyst_gamma is not None and p in ident.pulses_T1:
+                A = fit.hyst_amp_V[ident.pulses_T1.index(p)]
+                Q = ident.ocv.capacity_C
+                model = model + A * np.concatenate([[0.0], hysteresis_response(p, Q, fit.hyst_gamma)])
             ax[0].plot(p.t, model * 1e3, ls, color=l.get_color(), lw=0.8)
     ax[0].set_ylabel("OCV - V_t [mV] (-- 1 RC, : 2 RC)")
     ax[0].set_xlabel("time from the pulse [s]")
@@ -236,6 +272,19 @@ def write_report(path: Path, ident) -> Path:
             figs.append(("pulses", f"{stem}_pulses.png"))
         except Exception as e:  # noqa: BLE001
             lines.append(f"(figure failed: {e})")
+    if ident.hysteresis is not None:
+        h = ident.hysteresis
+        lines += ["", "## OCV hysteresis", "",
+                  f"Rest voltage at SOC {h.soc:g} after a 1C charge of {h.move * 100:g} % of Q "
+                  f"{h.V_up:.5f} V, after a discharge {h.V_down:.5f} V (each after {h.rest_s / 3600:g} h "
+                  f"rest; largest drift over the last {h.window_s / 60:g} min {h.drift_V * 1e3:.3f} mV): "
+                  f"M = {h.M_V * 1e3:.3f} mV, "
+                  + (f"resolved: the pulse fits carry a hysteresis term (rate gamma = "
+                     f"{ident.rc1.hyst_gamma:.4g}); the cell file carries M and gamma for the "
+                     f"estimator's hysteresis state."
+                     if h.detected and ident.rc1 is not None and ident.rc1.hyst_gamma is not None else
+                     "resolved." if h.detected else
+                     f"not resolved (floor {h.floor_V * 1e3:g} mV, 3 x drift): no hysteresis term.")]
     if ident.thermal is not None:
         th = ident.thermal
         lines += ["", "## Thermal", "", f"m*cp = {th.mCp:.4g} J/K, h*A = {th.hA:.5g} W/K, tau = "
