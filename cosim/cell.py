@@ -81,6 +81,11 @@ class Cell:
     #: plant built from this very table). The state estimator treats it as a slowly
     #: varying bias of the rest voltage (cosim.estimation.ekf).
     ocv_error_V: float = 0.0
+    #: OCV hysteresis (optional keys [tables].hysteresis_mV, hysteresis_gamma; 0: none):
+    #: the rest voltage is OCV(SOC) + M h, h in [-1, 1] moving towards -sign(I) at the rate
+    #: gamma |I| / Q (Plett's one-state model; ``cosim identify`` measures both). M [V].
+    hysteresis_V: float = 0.0
+    hysteresis_gamma: float = 0.0
 
     # --- derived quantities -------------------------------------------------------
     @property
@@ -222,6 +227,19 @@ def load_cell(path: str | Path | None = None) -> Cell:
         raise ValueError(f"{p}: [tables].ocv_error_mV = {ocv_err!r} must be a number") from None
     if not (math.isfinite(ocv_err) and ocv_err >= 0.0):
         raise ValueError(f"{p}: [tables].ocv_error_mV = {ocv_err!r} must be >= 0")
+    hyst = {}
+    for key in ("hysteresis_mV", "hysteresis_gamma"):
+        v = tables.get(key, 0.0)
+        try:
+            v = float(v)
+        except (TypeError, ValueError):
+            raise ValueError(f"{p}: [tables].{key} = {v!r} must be a number") from None
+        if not (math.isfinite(v) and v >= 0.0):
+            raise ValueError(f"{p}: [tables].{key} = {v!r} must be >= 0")
+        hyst[key] = v
+    if hyst["hysteresis_mV"] > 0.0 and not hyst["hysteresis_gamma"] > 0.0:
+        raise ValueError(f"{p}: [tables].hysteresis_mV = {hyst['hysteresis_mV']!r} needs a rate "
+                         f"[tables].hysteresis_gamma > 0")
     cell = Cell(
         name=str(raw.get("cell", {}).get("name", p.stem)),
         capacity_C=get("electrical", "capacity_C"),
@@ -239,6 +257,7 @@ def load_cell(path: str | Path | None = None) -> Cell:
         T_charge_max_K=get("limits", "T_charge_max_K"),
         T_safe_max_K=get("limits", "T_safe_max_K"),
         soc_table=soc, ocv_table_V=ocv, mu_table_V_per_K=mu, ocv_error_V=1e-3 * ocv_err,
+        hysteresis_V=1e-3 * hyst["hysteresis_mV"], hysteresis_gamma=hyst["hysteresis_gamma"],
     )
     if not cell.V_min_V < cell.V_max_V:
         raise ValueError(f"{p}: [limits] V_min_V = {cell.V_min_V} must be below V_max_V = {cell.V_max_V}")

@@ -77,6 +77,8 @@ class CellModel:
         self.T_safe_max = cell.T_safe_max_K
         self.T_ambient = cell.T_ambient_K
         self.ocv_error = cell.ocv_error_V
+        self.hyst_M = cell.hysteresis_V  # [V]
+        self.hyst_gamma = cell.hysteresis_gamma  # [1]
         self.soc_low = cell.soc_entropy_positive
         # entropic coefficient bound [V/K] (observer's model-error heat, Mode 2)
         self.mu_abs_max = max(abs(float(v)) for v in cell.mu_table_V_per_K)

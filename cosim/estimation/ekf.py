@@ -73,6 +73,21 @@ Structure (joint and dual estimation on two time scales)
    counting, and a steep segment, when reached, corrects SOC and theta in proportion to
    their uncertainties.
 
+6. **OCV hysteresis (cell file ``[tables].hysteresis_mV`` = M, ``hysteresis_gamma`` =
+   gamma; absent: none, and nothing of this point is computed).** An LFP cell's rest
+   voltage lies on a charge or a discharge branch, OCV(SOC) + M h with h in [-1, 1]
+   (G. L. Plett, Battery Management Systems Vol. I, Sec. 2.7: h' = -|gamma theta I| (h +
+   sgn I)); M = 15 mV is 0.1-0.7 of SOC on the plateau, so read as an OCV bias it breaks
+   both the initial SOC and the end of charge. The estimator carries h as a known-input
+   state with the same closed form over a step (h+ = a h + (1 - a)(-sgn I), a =
+   exp(-gamma theta |I| dt)) and its variance var_h (a^2 var_h: the dynamics forget the
+   start branch after a few 1/gamma of charge); the voltage model is OCV + M h_hat, and
+   the part it cannot know, M^2 var_h, is added to the measurement noise and to the model
+   error of the point-5 tests (the SOC is not read from the voltage while the branch is
+   unknown). Start: branch unknown, h_hat = 0, var_h = 1/3 (uniform on [-1, 1]). The C
+   kernel (:mod:`cosim.control.fastpath`) has no hysteresis state: such a controller runs
+   in Python.
+
 Observability, honestly: in the flat middle of the LFP curve the SOC can only be
 corrected slowly (5 mV there is 0.05 SOC). Tested: from an initial error of 0.2 at SOC
 0.2-0.6 the estimate is within 2 % after 10 minutes of a 1.45C charge (1 mV noise);
@@ -188,6 +203,9 @@ class StateEstimator(Block):
         self.var_shift = (SHIFT_FRACTION * model.soc_step) ** 2 if self.var_ocv else 0.0
         self.theta_soc_res2 = THETA_SOC_RESOLUTION ** 2
         self.soc_res2 = SOC_RESOLUTION ** 2
+        # point 6: OCV hysteresis (M [V], gamma [1]); 0: none
+        self.hyst_M = model.hyst_M
+        self.hyst_gamma = model.hyst_gamma
         self.theta_lo, self.theta_hi = 0.5 * model.theta0, 2.0 * model.theta0
         self.R_lo, self.R_hi = 0.2 * model.R0, 5.0 * model.R0
         self._dt_cached = None
@@ -208,6 +226,9 @@ class StateEstimator(Block):
         self.V_prev = 0.0
         self.innovation = 0.0
         self.n_R_updates = 0
+        # hysteresis state (point 6): branch unknown at the start
+        self.h = 0.0
+        self.var_h = 1.0 / 3.0 if self.hyst_M > 0.0 else 0.0
 
     def start(self, t0, u):
         """Reset; with ``soc0=None`` the SOC is initialised from the first measurement in
@@ -239,12 +260,21 @@ class StateEstimator(Block):
             soc = m.soc_from_ocv(V_t + I * R)
             # its uncertainty: 3 voltage sigmas over the local (+-0.05) slope of the table
             g = m.secant_slope(soc, 0.05)
-            sig = (3.0 * math.sqrt(self.r_fast + self.var_ocv) / g if g > 0.0
-                   else self.sigma_soc0)
+            var_v = self.r_fast + self.var_ocv + self.hyst_M * self.hyst_M * self.var_h
+            sig = (3.0 * math.sqrt(var_v) / g if g > 0.0 else self.sigma_soc0)
             sig = min(self.sigma_soc0, max(0.02, sig))
             self.P = (sig * sig,) + self.P[1:]
         p11, p12, p13, p22, p23, p33 = self.P
         I_prev = self.I_prev
+        M = self.hyst_M
+        hy_prev = hy = self.h
+        if I_prev is not None and M > 0.0 and I != 0.0:
+            # point 6: hysteresis over the step, closed form for the held current
+            a_h = math.exp(-self.hyst_gamma * theta * abs(I) * dt)
+            hy = a_h * hy + (1.0 - a_h) * (-1.0 if I > 0.0 else 1.0)
+            self.var_h *= a_h * a_h
+            self.h = hy
+        var_hv = M * M * self.var_h  # voltage variance of the unknown part of M h [V^2]
         if I_prev is not None:
             if dt != self._dt_cached:
                 self._rc(dt)
@@ -267,7 +297,7 @@ class StateEstimator(Block):
             dI = I - I_prev
             if dI >= self.dI_min or dI <= -self.dI_min:
                 # model change of OCV - V_c over the step (no R), from the previous posterior
-                dE = (ocv(soc) - v_c) - (ocv(soc_prev) - v_prev)
+                dE = (ocv(soc) - v_c) - (ocv(soc_prev) - v_prev) + M * (hy - hy_prev)
                 y_R = (V_t - self.V_prev) - dE  # = -dI R + noise
                 h = -dI
                 p_R = self.p_R
@@ -290,8 +320,8 @@ class StateEstimator(Block):
         omega = _W1 * (em * em + ep * ep) + _W0 * e0 * e0 - h1 * h1 * var
         if omega < 0.0:
             omega = 0.0
-        y = V_t - (gbar - v_c - I * R)
-        r = self.r_fast + omega
+        y = V_t - (gbar + M * hy - v_c - I * R)
+        r = self.r_fast + omega + var_hv
         if self.var_ocv:
             # the curve's position in SOC is uncertain too (point 4): its slope times
             # that uncertainty is voltage error where the OCV is steep
@@ -319,9 +349,10 @@ class StateEstimator(Block):
             # against the model-error bound, SOC and theta are consider states (gain 0)
             k1, k2, k3, k4 = ph1 / s, ph2 / s, ph3 / s, ph4 / s
             h2 = h1 * h1
-            if h2 * self.theta_soc_res2 < self.var_ocv:
+            var_model = self.var_ocv + var_hv
+            if h2 * self.theta_soc_res2 < var_model:
                 k3 = 0.0
-                if h2 * self.soc_res2 < self.var_ocv:
+                if h2 * self.soc_res2 < var_model:
                     k1 = 0.0
             self.bias += k4 * y
             # covariance for any gain K: P - K (HP) - (HP)' K' + K S K' (Joseph, no R term
