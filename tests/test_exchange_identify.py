@@ -58,6 +58,9 @@ def test_identified_parameters_match_the_plant(identified, name):
     assert err["ocv_rms_mV"] <= BOUNDS["ocv_rms_mV"], err
     # tighter than the acceptance bound on these noise-free ECMs: what the method achieves
     assert abs(err["capacity_rel"]) < 0.002 and abs(err["R0_rel"]) < 0.002, err
+    # no OCV hysteresis in these plants: none resolved, the pulse fits without the term
+    assert not ident.hysteresis.detected and ident.rc1.hyst_gamma is None
+    assert abs(ident.hysteresis.M_V) < ident.hysteresis.floor_V
 
 
 def test_entropic_coefficient_where_the_plant_shows_it(identified):
@@ -159,6 +162,8 @@ def test_map_without_initial_entries_is_identified_by_positioning(fmus, tmp_path
     assert {round(p.T_K - ident.T_ambient) for p in ident.pulses} == {0, 10}  # soaked at +10 K
     assert any("no [initial.SOC]" in w for w in ident.warnings)
     assert not ident.entropy_identified
+    # the hysteresis test positioned by charge counting too: none in this plant
+    assert not ident.hysteresis.detected and ident.rc1.hyst_gamma is None
 
 
 # ---- the fits against independent computations ------------------------------------------------

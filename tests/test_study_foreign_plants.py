@@ -1,9 +1,10 @@
-"""`cosim run foreign-plants` (issue 11, acceptance): three foreign plants, each with the
+"""`cosim run foreign-plants` (issue 11, acceptance): four foreign plants, each with the
 cell file ``cosim identify`` wrote for it, under the unchanged controller stack.
 
-* live: the study in quick mode (the two ECM plants: the issue's LFP variant and the
-  NMC811 cell) through the CLI, its table asserted against the issue's bounds;
-* the committed full run (``cosim/scenarios/results/foreign-plants``, all three plants
+* live: the study in quick mode (the three ECM plants: the issue's LFP variant, the
+  NMC811 cell and the LFP cell with OCV hysteresis) through the CLI, its table asserted
+  against the issue's bounds;
+* the committed full run (``cosim/scenarios/results/foreign-plants``, all four plants
   including PyBaMM's SPMe, which takes minutes) asserted the same way, from the raw
   numbers (not from the study's own pass/fail column).
 """
@@ -68,7 +69,7 @@ def quick_study(tmp_path_factory):
 
 def test_quick_study_meets_the_acceptance_bounds(quick_study):
     out, s = quick_study
-    assert set(s["plants"]) == {"ecm2rc", "nmc811"}
+    assert set(s["plants"]) == {"ecm2rc", "nmc811", "lfp_hyst"}
     for name, r in s["plants"].items():
         _assert_plant(name, r)
     assert s["all_pass"] and not any(s["failed_checks"].values())
@@ -79,13 +80,17 @@ def test_quick_study_writes_the_table_and_the_cell_files(quick_study):
 
     out, s = quick_study
     rows = list(csv.reader((out / "foreign_plants.csv").open()))
-    assert rows[0][0] == "plant" and [r[0] for r in rows[1:]] == ["ecm2rc", "nmc811"]
+    assert rows[0][0] == "plant" and [r[0] for r in rows[1:]] == ["ecm2rc", "nmc811", "lfp_hyst"]
     assert all(r[-1] == "yes" for r in rows[1:])
     assert "| ecm2rc |" in (out / "report.md").read_text()
     # the NMC cell file has the NMC window: another chemistry, nothing LFP-specific
     nmc = load_cell(out / "nmc811" / "cell.toml")
     assert (nmc.V_min_V, nmc.V_max_V) == (2.5, 4.2)
     assert nmc.capacity_C == pytest.approx(18000.0, rel=0.01)
+    # the hysteresis plant's cell file carries the measured hysteresis; the others none
+    hy = load_cell(out / "lfp_hyst" / "cell.toml")
+    assert hy.hysteresis_V == pytest.approx(0.015, rel=0.02) and hy.hysteresis_gamma > 0
+    assert nmc.hysteresis_V == 0.0 and load_cell(out / "ecm2rc" / "cell.toml").hysteresis_V == 0.0
 
 
 def _committed():
@@ -94,11 +99,11 @@ def _committed():
 
 def test_committed_full_study_meets_the_acceptance_bounds():
     s = _committed()
-    assert set(s["plants"]) == {"ecm2rc", "pybamm_lfp", "nmc811"} and not s["quick"]
-    for name in ("ecm2rc", "pybamm_lfp", "nmc811"):
+    assert set(s["plants"]) == {"ecm2rc", "pybamm_lfp", "nmc811", "lfp_hyst"} and not s["quick"]
+    for name in ("ecm2rc", "pybamm_lfp", "nmc811", "lfp_hyst"):
         _assert_plant(name, s["plants"][name])
     rows = list(csv.reader((COMMITTED / "foreign_plants.csv").open()))
-    assert [r[0] for r in rows[1:]] == ["ecm2rc", "pybamm_lfp", "nmc811"]
+    assert [r[0] for r in rows[1:]] == ["ecm2rc", "pybamm_lfp", "nmc811", "lfp_hyst"]
     # the committed cell files load and match the summary's identification
     from cosim.cell import load_cell
 

@@ -1,4 +1,4 @@
-"""`cosim run foreign-plants`: the controller against three plant FMUs this project did not
+"""`cosim run foreign-plants`: the controller against four plant FMUs this project did not
 write, each with the cell file ``cosim identify`` wrote for it (issue 11, acceptance).
 
 Plants (``models/foreign/``, built with pythonfmu into the output folder):
@@ -7,7 +7,10 @@ Plants (``models/foreign/``, built with pythonfmu into the output folder):
   capacity +10 %, hA -10 %, Arrhenius R0, Prada2013 OCV; current positive on charge, degC);
 * ``pybamm_lfp``: PyBaMM SPMe + lumped thermal, Prada2013 LFP at 1.1 Ah;
 * ``nmc811``: NMC811|graphite-SiOx 5 Ah 21700 two-RC ECM (Chen2020 OCV, ORegan2022
-  entropic coefficients; mA positive on discharge, mV, K).
+  entropic coefficients; mA positive on discharge, mV, K);
+* ``lfp_hyst``: an LFP two-RC ECM with OCV hysteresis (``LfpHysteresisEcm``: Plett's
+  one-state model, M = 15 mV, gamma = 120; Prada2013 OCV, capacity +3 %; starts on its
+  discharge branch; current positive on charge, degC, percent).
 
 Per plant: identification against the true parameters (the ``*_truth.toml`` sidecars,
 never read by the controller); LQ and CC-CV charges from SOC 0.2 and 0.6 to 0.98 (end
@@ -312,8 +315,6 @@ def table_rows(plants: dict) -> list[list]:
 
 def run(out: Path, quick: bool = False) -> dict:
     """The study into ``out``; ``quick`` leaves out the PyBaMM plant (minutes of runs)."""
-    from .report import markdown_table, write_report, write_summary, write_table
-
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     plants = {}
@@ -324,6 +325,15 @@ def run(out: Path, quick: bool = False) -> dict:
             plants[name] = _pybamm_subprocess(out, 100)
         else:
             plants[name] = plant_study(name, out)
+    return write_study(out, plants, quick)
+
+
+def write_study(out: Path, plants: dict, quick: bool) -> dict:
+    """summary.json, foreign_plants.csv and report.md of the per-plant results ``plants``
+    (name -> :func:`plant_study` result) into ``out``; returns the summary."""
+    from .report import markdown_table, write_report, write_summary, write_table
+
+    out = Path(out)
     failed = {n: [k for k, ok in r["checks"].items() if not ok] for n, r in plants.items()}
     summary = {"plants": plants, "bounds": BOUNDS, "soc_target": SOC_R, "fault_W": F_FAULT,
                "fault_time_s": T_FAULT, "failed_checks": failed,
@@ -333,11 +343,13 @@ def run(out: Path, quick: bool = False) -> dict:
     write_table(out / "foreign_plants.csv", TABLE_HEADER, rows)
     body = markdown_table(TABLE_HEADER, rows)
     fails = "\n".join(f"* {n}: {', '.join(v)}" for n, v in failed.items() if v) or "none"
-    write_report(out, "The controller against three foreign plants, each with its identified cell file", [
+    count = {2: "two", 3: "three", 4: "four", 5: "five"}.get(len(plants), str(len(plants)))
+    write_report(out, f"The controller against {count} foreign plants, each with its identified cell file", [
         ("Result", body),
         ("What is measured", (
             "Per plant: `cosim identify` (C/20 capacity and pseudo-OCV, 1C pulses, heater and coolant "
-            "steps, rest voltages at two temperatures) against the plant's true parameters "
+            "steps, rest voltages at two temperatures, OCV hysteresis from rest voltages after a charge "
+            "and after a discharge) against the plant's true parameters "
             "(`models/foreign/*/*_truth.toml`; the controller never reads them); LQ and CC-CV (1C) "
             f"charges from SOC 0.2 and 0.6 to {SOC_R} with the controller designed from the identified "
             "cell file only (end SOC is the plant's true SOC; V_t max is the measured terminal voltage "
