@@ -58,6 +58,7 @@ FIELDS = (
     "o_T_hat", "o_f_hat", "o_injection", "o_dt", "o_hA", "o_h_mcp", "o_g_f",
     "o_boundary_layer", "o_L_over_phi", "o_L", "o_n_sub", "o_T_hat_offset",
     "c_T_inf_nominal",
+    "e_h", "e_var_h", "e_hyst_M", "e_hyst_gamma",
 )
 INDEX = {name: i for i, name in enumerate(FIELDS)}
 _NAN = math.nan
@@ -162,6 +163,7 @@ def state_of(ctrl) -> list[float]:
         o.T_hat, o.f_hat, o.injection, _NAN if o._dt is None else o._dt, hA, h_mcp, g_f,
         1.0 if bl else 0.0, L_over_phi, L, n_sub, o.T_hat_offset,
         ctrl.T_inf_nominal,
+        e.h, e.var_h, e.hyst_M, e.hyst_gamma,
     ]
 
 
@@ -189,3 +191,4 @@ def set_state(ctrl, values, sl) -> None:
     o = ctrl._observer
     o.T_hat, o.f_hat, o.injection = (values[i["o_T_hat"]], values[i["o_f_hat"]],
                                      values[i["o_injection"]])
+    e.h, e.var_h = values[i["e_h"]], values[i["e_var_h"]]

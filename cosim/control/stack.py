@@ -223,8 +223,6 @@ class ChargeController(Block):
         for obj in (self._estimator, self._observer, self._mode1, self._mode1.limiter):
             if obj.m is not self.m:
                 return "the components are designed from different cell models"
-        if self.m.hyst_M > 0.0:
-            return "the cell model has OCV hysteresis (the kernel's estimator has no hysteresis state)"
         if os.environ.get("COSIM_PURE_PYTHON", "") not in ("", "0"):
             return "COSIM_PURE_PYTHON is set"
         if not fastpath.available():

@@ -49,7 +49,8 @@
     X(l_t_band) X(l_I_charge_max)                                                         \
     X(o_T_hat) X(o_f_hat) X(o_injection) X(o_dt) X(o_hA) X(o_h_mcp) X(o_g_f)              \
     X(o_boundary_layer) X(o_L_over_phi) X(o_L) X(o_n_sub) X(o_T_hat_offset)               \
-    X(c_T_inf_nominal)
+    X(c_T_inf_nominal)                                                                    \
+    X(e_h) X(e_var_h) X(e_hyst_M) X(e_hyst_gamma)
 
 enum {
 #define X(name) name,
@@ -115,13 +116,24 @@ static inline int ocv(const Kernel *k, double soc, double *v) {
     return OK;
 }
 
-/* --- StateEstimator.update (ekf.py), the path with a prior (not the first sample) ----- */
+/* --- StateEstimator.update (ekf.py, points 1-6), the path with a prior (not the first
+ * sample) ------------------------------------------------------------------------------ */
 static int estimator_update(const Kernel *k, double *w, double dt, double I, double V_t) {
     double soc = w[e_soc], v_c = w[e_v_c], theta = w[e_theta], R = w[e_R];
     if (soc != soc) return BAIL; /* first sample: OCV inversion in Python */
     double p11 = w[e_p11], p12 = w[e_p12], p13 = w[e_p13];
     double p22 = w[e_p22], p23 = w[e_p23], p33 = w[e_p33];
     int has_prev = w[e_has_I_prev] != 0.0;
+    /* point 6: OCV hysteresis over the step, closed form for the held current */
+    double M = w[e_hyst_M];
+    double hy_prev = w[e_h], hy = hy_prev;
+    if (has_prev && M > 0.0 && I != 0.0) {
+        double a_h = exp(-w[e_hyst_gamma] * theta * fabs(I) * dt);
+        hy = a_h * hy + (1.0 - a_h) * (I > 0.0 ? -1.0 : 1.0);
+        w[e_var_h] *= a_h * a_h;
+        w[e_h] = hy;
+    }
+    double var_hv = M * M * w[e_var_h]; /* voltage variance of the unknown part of M h */
     if (has_prev) {
         if (dt != w[e_dt_cached]) return BAIL; /* new step: _rc(dt) in Python */
         double a = w[e_a], b = w[e_b], sigma_I = w[e_sigma_I], q_vc = w[e_q_vc],
@@ -144,7 +156,7 @@ static int estimator_update(const Kernel *k, double *w, double dt, double I, dou
         if (dI >= w[e_dI_min] || dI <= -w[e_dI_min]) {
             double o1, o0;
             if (ocv(k, soc, &o1) || ocv(k, soc_prev, &o0)) return BAIL;
-            double dE = (o1 - v_c) - (o0 - v_prev);
+            double dE = (o1 - v_c) - (o0 - v_prev) + M * (hy - hy_prev);
             double y_R = (V_t - w[e_V_prev]) - dE;
             double h = -dI;
             double p_R = w[e_p_R];
@@ -167,8 +179,8 @@ static int estimator_update(const Kernel *k, double *w, double dt, double I, dou
     double em = gm - gbar, ep = gp - gbar, e0 = g0 - gbar;
     double omega = W1 * (em * em + ep * ep) + W0 * e0 * e0 - h1 * h1 * var;
     if (omega < 0.0) omega = 0.0;
-    double y = V_t - (gbar - v_c - I * R);
-    double r = w[e_r_fast] + omega;
+    double y = V_t - (gbar + M * hy - v_c - I * R);
+    double r = w[e_r_fast] + omega + var_hv;
     double k1, k2, k3;
     double var_ocv = w[e_var_ocv];
     if (var_ocv != 0.0) {
@@ -193,9 +205,10 @@ static int estimator_update(const Kernel *k, double *w, double dt, double I, dou
         k1 = ph1 / s; k2 = ph2 / s; k3 = ph3 / s;
         double k4 = ph4 / s;
         double h2 = h1 * h1;
-        if (h2 * w[e_theta_soc_res2] < var_ocv) {
+        double var_model = var_ocv + var_hv;
+        if (h2 * w[e_theta_soc_res2] < var_model) {
             k3 = 0.0;
-            if (h2 * w[e_soc_res2] < var_ocv) k1 = 0.0;
+            if (h2 * w[e_soc_res2] < var_model) k1 = 0.0;
         }
         w[e_bias] += k4 * y;
         w[e_p14] = p14 - k1 * ph4 - ph1 * k4 + k1 * k4 * s;

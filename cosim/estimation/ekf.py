@@ -84,9 +84,7 @@ Structure (joint and dual estimation on two time scales)
    start branch after a few 1/gamma of charge); the voltage model is OCV + M h_hat, and
    the part it cannot know, M^2 var_h, is added to the measurement noise and to the model
    error of the point-5 tests (the SOC is not read from the voltage while the branch is
-   unknown). Start: branch unknown, h_hat = 0, var_h = 1/3 (uniform on [-1, 1]). The C
-   kernel (:mod:`cosim.control.fastpath`) has no hysteresis state: such a controller runs
-   in Python.
+   unknown). Start: branch unknown, h_hat = 0, var_h = 1/3 (uniform on [-1, 1]).
 
 Observability, honestly: in the flat middle of the LFP curve the SOC can only be
 corrected slowly (5 mV there is 0.05 SOC). Tested: from an initial error of 0.2 at SOC
