@@ -220,15 +220,8 @@ def load_cell(path: str | Path | None = None) -> Cell:
                          "(the estimator inverts it)")
     if not np.all(np.isfinite(mu)):
         raise ValueError(f"{p}: [tables].dOCV_dT_mV_per_K must be finite")
-    ocv_err = tables.get("ocv_error_mV", 0.0)
-    try:
-        ocv_err = float(ocv_err)
-    except (TypeError, ValueError):
-        raise ValueError(f"{p}: [tables].ocv_error_mV = {ocv_err!r} must be a number") from None
-    if not (math.isfinite(ocv_err) and ocv_err >= 0.0):
-        raise ValueError(f"{p}: [tables].ocv_error_mV = {ocv_err!r} must be >= 0")
-    hyst = {}
-    for key in ("hysteresis_mV", "hysteresis_gamma"):
+    def optional_nonnegative(key: str) -> float:
+        """[tables].key (0 when absent), a finite number >= 0."""
         v = tables.get(key, 0.0)
         try:
             v = float(v)
@@ -236,7 +229,10 @@ def load_cell(path: str | Path | None = None) -> Cell:
             raise ValueError(f"{p}: [tables].{key} = {v!r} must be a number") from None
         if not (math.isfinite(v) and v >= 0.0):
             raise ValueError(f"{p}: [tables].{key} = {v!r} must be >= 0")
-        hyst[key] = v
+        return v
+
+    ocv_err = optional_nonnegative("ocv_error_mV")
+    hyst = {key: optional_nonnegative(key) for key in ("hysteresis_mV", "hysteresis_gamma")}
     if hyst["hysteresis_mV"] > 0.0 and not hyst["hysteresis_gamma"] > 0.0:
         raise ValueError(f"{p}: [tables].hysteresis_mV = {hyst['hysteresis_mV']!r} needs a rate "
                          f"[tables].hysteresis_gamma > 0")
