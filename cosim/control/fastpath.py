@@ -74,13 +74,15 @@ def _flags() -> list[str]:
             "-Wno-missing-field-initializers", "-Wno-cast-function-type", f"-I{inc}"]
 
 
+def _disabled() -> bool:
+    """COSIM_PURE_PYTHON=1 (read at every call: it may be set after the first use)."""
+    return os.environ.get("COSIM_PURE_PYTHON", "") not in ("", "0")
+
+
 def _load():
     global _module, _reason
     if _module is not None or _reason is not None:
         return _module
-    if os.environ.get("COSIM_PURE_PYTHON", "") not in ("", "0"):
-        _reason = "COSIM_PURE_PYTHON is set"
-        return None
     try:
         suffix = importlib.machinery.EXTENSION_SUFFIXES[0]
         path = ccache.build(_SOURCE, "stack_kernel", _flags(), "the controller's C kernel",
@@ -99,22 +101,23 @@ def _load():
 
 
 def available() -> bool:
-    """True if the C kernel is (or can be) built and loaded here."""
-    return _load() is not None
+    """True if the C kernel is (or can be) built and loaded here, and not switched off."""
+    return not _disabled() and _load() is not None
 
 
 def unavailable_reason() -> str | None:
     """Why the kernel is not available (None if it is)."""
+    if _disabled():
+        return "COSIM_PURE_PYTHON is set"
     _load()
     return _reason
 
 
 def new_kernel():
     """A new, unbound kernel object (RuntimeError naming why, if unavailable)."""
-    mod = _load()
-    if mod is None:
-        raise RuntimeError(f"the controller's C kernel is unavailable: {_reason}")
-    return mod.Kernel()
+    if not available():
+        raise RuntimeError(f"the controller's C kernel is unavailable: {unavailable_reason()}")
+    return _module.Kernel()
 
 
 # --- the mapping between the Python objects and FIELDS ----------------------------------

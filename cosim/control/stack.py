@@ -24,7 +24,6 @@ components, read through the controller's properties, always show the current st
 from __future__ import annotations
 
 import math
-import os
 
 from cosim.blocks import Block
 from cosim.cell import AgingCoefficients
@@ -223,8 +222,6 @@ class ChargeController(Block):
         for obj in (self._estimator, self._observer, self._mode1, self._mode1.limiter):
             if obj.m is not self.m:
                 return "the components are designed from different cell models"
-        if os.environ.get("COSIM_PURE_PYTHON", "") not in ("", "0"):
-            return "COSIM_PURE_PYTHON is set"
         if not fastpath.available():
             return fastpath.unavailable_reason()
         return None

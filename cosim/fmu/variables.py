@@ -151,28 +151,37 @@ def start_values_flat(var: FmuVariable, value) -> list[float]:
     return [x] * n
 
 
-def derivative_sparsity(md, n_states: int):
-    """Which states each state derivative depends on, from the model description's
-    ``ModelStructure`` (FMI 2 ``Derivatives``, FMI 3 ``ContinuousStateDerivative``):
-    an (n, n) bool array, row i = derivative i, column j = state j, states in the order
-    of those elements (the order of the state vector, FMI 2.0 Sec. 3.3.1 and FMI 3.0
-    Sec. 2.4.8). None (dense: every entry may be non-zero) when it cannot be told: an
-    element without ``dependencies`` (meaning "depends on everything"), array states,
-    or a count that differs from ``n_states``."""
-    import numpy as np
-
+def scalar_state_derivatives(md, n_states: int):
+    """The ``ModelStructure`` derivative elements (FMI 2 ``Derivatives``, FMI 3
+    ``ContinuousStateDerivative``) as (element, derivative variable, state variable), in
+    state-vector order (FMI 2.0 Sec. 3.3.1, FMI 3.0 Sec. 2.4.8); None when they do not
+    describe ``n_states`` scalar states one to one (array states, a differing count)."""
     ders = list(getattr(md, "derivatives", None) or [])
     if len(ders) != n_states or n_states == 0:
         return None
-    states = []
+    out = []
     for u in ders:
         v = u.variable
         if v is None or getattr(v, "dimensions", None) or v.derivative is None:
             return None
-        states.append(v.derivative)
-    position = {id(s): j for j, s in enumerate(states)}
+        out.append((u, v, v.derivative))
+    return out
+
+
+def derivative_sparsity(md, n_states: int):
+    """Which states each state derivative depends on, from the model description's
+    ``ModelStructure``: an (n, n) bool array, row i = derivative i, column j = state j
+    (:func:`scalar_state_derivatives` order). None (dense: every entry may be non-zero)
+    when it cannot be told: an element without ``dependencies`` (meaning "depends on
+    everything"), or states :func:`scalar_state_derivatives` does not describe."""
+    import numpy as np
+
+    elements = scalar_state_derivatives(md, n_states)
+    if elements is None:
+        return None
+    position = {id(state): j for j, (_, _, state) in enumerate(elements)}
     pattern = np.zeros((n_states, n_states), dtype=bool)
-    for i, u in enumerate(ders):
+    for i, (u, _, _) in enumerate(elements):
         if u.dependencies is None:
             return None
         for dep in u.dependencies:
@@ -186,18 +195,12 @@ def directional_derivative_refs(md, n_states: int):
     """(state value references, derivative value references), in state-vector order,
     for ``fmiXGetDirectionalDerivative`` (knowns = states, unknowns = their derivatives),
     when the model description says the FMU provides directional derivatives; None
-    otherwise (or for array states)."""
+    otherwise (or for states :func:`scalar_state_derivatives` does not describe)."""
     iface = getattr(md, "modelExchange", None)
     if iface is None or not getattr(iface, "providesDirectionalDerivative", False):
         return None
-    ders = list(getattr(md, "derivatives", None) or [])
-    if len(ders) != n_states or n_states == 0:
+    elements = scalar_state_derivatives(md, n_states)
+    if elements is None:
         return None
-    states, derivatives = [], []
-    for u in ders:
-        v = u.variable
-        if v is None or getattr(v, "dimensions", None) or v.derivative is None:
-            return None
-        derivatives.append(int(v.valueReference))
-        states.append(int(v.derivative.valueReference))
-    return states, derivatives
+    return ([int(state.valueReference) for _, _, state in elements],
+            [int(der.valueReference) for _, der, _ in elements])
