@@ -1,4 +1,6 @@
-"""Build Co-Simulation FMUs from Python slave classes with pythonfmu / pythonfmu3.
+"""Build the foreign test plants' FMUs: Co-Simulation FMUs from Python slave classes with
+pythonfmu / pythonfmu3, and FMUs from a C source with its hand-written model description
+(:func:`build_c_fmu`, compiled with :func:`cosim.build.compile_shared_library`).
 
 pythonfmu packs a Python class (``Fmi2Slave``) with a prebuilt C wrapper
 (``binaries/linux64/<id>.so``, no compiler needed) that runs the class in the host
@@ -19,6 +21,12 @@ module post-processes it from class attributes of the slave:
 
 The class attributes are read by importing the script (the slaves here import their
 heavy dependencies - pybamm - lazily, so building needs only pythonfmu).
+
+A C plant (``build_fmu`` of a ``.c`` file) is what another tool would ship: its own
+``modelDescription.xml`` beside the source (the FMU's interface, units and structure as
+written, nothing post-processed), compiled with the system C compiler against fmpy's FMI
+headers into ``binaries/<platform>/<modelIdentifier>.so``; the sources go into
+``sources/``.
 """
 from __future__ import annotations
 
@@ -36,8 +44,8 @@ from xml.etree import ElementTree as ET
 
 from cosim import ports
 
-__all__ = ["build_fmu", "finalize_model_description", "finalize_model_description_fmi3",
-           "slave_class", "BuildError"]
+__all__ = ["BuildError", "build_c_fmu", "build_fmu", "finalize_model_description",
+           "finalize_model_description_fmi3", "slave_class"]
 
 
 class BuildError(RuntimeError):
@@ -202,9 +210,15 @@ def build_fmu(script: str | os.PathLike, dest: str | os.PathLike, *,
     """Build ``script`` (a pythonfmu slave) into the FMU file ``dest`` (a ``.fmu`` path or
     a folder) and finalize its model description; FMI 2.0 with pythonfmu, 3.0 with
     pythonfmu3. With ``validate`` the result must pass ``fmpy.validate_fmu`` with no
-    message (else :class:`BuildError` lists them). Returns the FMU path."""
+    message (else :class:`BuildError` lists them). Returns the FMU path.
+
+    A ``.c`` script is a C plant: :func:`build_c_fmu` (``project_files`` are further C
+    sources or headers; ``fmi_version`` must be that of its model description)."""
     script = Path(script).resolve()
     dest = Path(dest)
+    if script.suffix == ".c":
+        return build_c_fmu(script, dest, extra_sources=project_files, fmi_version=fmi_version,
+                           validate=validate)
     if not script.is_file():
         raise BuildError(f"no slave script at {script}")
     cls = slave_class(script, fmi_version)
@@ -245,4 +259,65 @@ def build_fmu(script: str | os.PathLike, dest: str | os.PathLike, *,
         problems = validate_fmu(str(dest))
         if problems:
             raise BuildError(f"{dest.name} (from {script}) does not validate:\n  " + "\n  ".join(problems))
+    return dest
+
+
+def build_c_fmu(source: str | os.PathLike, dest: str | os.PathLike, *,
+                extra_sources: Iterable[str | os.PathLike] = (), fmi_version: int = 2,
+                validate: bool = True) -> Path:
+    """Compile the C plant ``source`` (with ``modelDescription.xml`` and any ``*.h`` of its
+    folder, plus ``extra_sources``) into the FMU file ``dest`` (a ``.fmu`` path or a
+    folder: ``<modelIdentifier>.fmu``). Every interface the model description declares
+    shares the one binary. With ``validate`` the FMU must pass ``fmpy.validate_fmu`` with
+    no message. Returns the FMU path."""
+    from cosim import build
+
+    source = Path(source).resolve()
+    folder = source.parent
+    md_path = folder / "modelDescription.xml"
+    for f in (source, md_path):
+        if not f.is_file():
+            raise BuildError(f"C plant {source.name}: no {f.name} in {folder}")
+    md = md_path.read_bytes()
+    try:
+        root = ET.fromstring(md)
+    except ET.ParseError as e:
+        raise BuildError(f"{md_path}: not well-formed XML: {e}") from None
+    version = root.get("fmiVersion", "")
+    if not version.startswith(str(fmi_version)):
+        raise BuildError(f"{md_path}: fmiVersion {version!r}, but FMI {fmi_version} was asked for")
+    ids = {el.get("modelIdentifier") for el in root if el.tag in ("CoSimulation", "ModelExchange")}
+    if len(ids) != 1 or None in ids:
+        raise BuildError(f"{md_path}: expected one modelIdentifier for all interfaces, got {sorted(map(str, ids))}")
+    model_id = ids.pop()
+    c_files = [source] + [Path(p).resolve() for p in extra_sources if Path(p).suffix == ".c"]
+    shipped = c_files + sorted(folder.glob("*.h")) + [Path(p).resolve() for p in extra_sources
+                                                      if Path(p).suffix == ".h"]
+    dest = Path(dest)
+    if dest.suffix != ".fmu":
+        dest = dest / f"{model_id}.fmu"
+    dest.parent.mkdir(parents=True, exist_ok=True)
+    plat2, plat3 = build.platform_dirs()
+    ext = ".dylib" if sys.platform == "darwin" else ".so"
+    binary = f"binaries/{plat2 if fmi_version == 2 else plat3}/{model_id}{ext}"
+    with tempfile.TemporaryDirectory(prefix="cfmu_") as tmp:
+        lib = Path(tmp) / f"{model_id}{ext}"
+        try:
+            build.compile_shared_library(c_files, [folder, build.fmi_include_dir()], lib)
+        except build.BuildError as e:
+            raise BuildError(f"C plant {source}: {e}") from e
+        partial = dest.with_suffix(".fmu.partial")
+        with zipfile.ZipFile(partial, "w", zipfile.ZIP_DEFLATED) as z:
+            z.writestr("modelDescription.xml", md)
+            z.write(lib, binary)
+            for f in shipped:
+                z.write(f, f"sources/{f.name}")
+    if validate:
+        from fmpy.validation import validate_fmu
+
+        problems = validate_fmu(str(partial))
+        if problems:
+            partial.unlink()
+            raise BuildError(f"{dest.name} (from {source}) does not validate:\n  " + "\n  ".join(problems))
+    os.replace(partial, dest)
     return dest

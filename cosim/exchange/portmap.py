@@ -33,7 +33,8 @@ File format
     [plant]
     name = "ThermalEcm2RC"        # informative
     fmu = "ThermalEcm2RC.fmu"     # optional default FMU, relative to this file
-    interface = "cs"              # optional: "cs" (default) or "me"
+    interface = "me"              # optional: "cs" or "me"; default as FmuBlock picks it:
+                                  # Co-Simulation if the FMU has it, else Model Exchange
 
     [outputs.V_t]
     variable = "u_term"           # FMU variable name (required)
@@ -87,9 +88,11 @@ try:
 except ModuleNotFoundError:  # pragma: no cover - Python 3.10
     import tomli as tomllib  # type: ignore[no-redef]
 
+from cosim.blocks import Block
 from cosim.ports import PortMap, UnitError, known_unit, unit_conversion
 
-__all__ = ["CANONICAL", "LIMIT_KEYS", "PlantMap", "MappedPlant", "PortSpec", "PortMapError", "Finding"]
+__all__ = ["CANONICAL", "LIMIT_KEYS", "Finding", "MappedPlant", "PlantMap", "PortMapError", "PortSpec",
+           "RestStart", "rest_start"]
 
 #: (section, signal) -> (canonical unit, meaning, required)
 CANONICAL: dict[tuple[str, str], tuple[str, str, bool]] = {
@@ -251,8 +254,8 @@ class PlantMap:
                                f"V_max_V = {limits['V_max_V']}")
         #: the [limits] table (cell ratings, SI units), possibly empty
         self.limits: dict[str, float] = {k: float(v) for k, v in limits.items()}
-        interface = self.plant.get("interface", "cs")
-        if interface not in ("cs", "me"):
+        interface = self.plant.get("interface")
+        if interface is not None and interface not in ("cs", "me"):
             raise PortMapError(f"{source} [plant]: interface must be 'cs' or 'me', got {interface!r}")
 
     def _entry(self, entry, section, signal, key) -> PortSpec:
@@ -324,8 +327,19 @@ class PlantMap:
             raise KeyError(f"{self.source}: no [{section}.{signal}] in the map") from None
 
     @property
-    def interface(self) -> str:
-        return self.plant.get("interface", "cs")
+    def interface(self) -> str | None:
+        """[plant] interface ("cs" or "me"), or None: chosen from the FMU
+        (:meth:`interface_of`)."""
+        return self.plant.get("interface")
+
+    def interface_of(self, fmu) -> str:
+        """The interface used for ``fmu`` (path or fmpy model description): the map's
+        [plant] interface, else as :class:`~cosim.fmu.FmuBlock` picks it - Co-Simulation if
+        the FMU has it, else Model Exchange."""
+        if self.interface is not None:
+            return self.interface
+        md = fmu if hasattr(fmu, "modelVariables") else _variables(fmu)[1]
+        return "cs" if md.coSimulation is not None or md.modelExchange is None else "me"
 
     def fmu_path(self, fmu: str | os.PathLike | None = None) -> Path:
         """The FMU to use: ``fmu`` if given, else [plant] fmu relative to the map file."""
@@ -344,11 +358,19 @@ class PlantMap:
         ``declared_unit``. Returns the findings (errors first)."""
         variables, md = _variables(fmu)
         out: list[Finding] = []
-        if self.interface == "cs" and md.coSimulation is None:
-            out.append(Finding("error", "[plant]", "the FMU has no Co-Simulation interface; set "
-                               "interface = \"me\" to integrate its Model Exchange interface"))
-        if self.interface == "me" and md.modelExchange is None:
-            out.append(Finding("error", "[plant]", "the FMU has no Model Exchange interface"))
+        if md.coSimulation is None and md.modelExchange is None:
+            out.append(Finding("error", "[plant]", "the FMU declares neither a Co-Simulation nor a "
+                               "Model Exchange interface"))
+        elif self.interface == "cs" and md.coSimulation is None:
+            out.append(Finding("error", "[plant]", "interface = \"cs\", but the FMU has no "
+                               "Co-Simulation interface; remove the line (or set \"me\") to "
+                               "integrate its Model Exchange interface"))
+        elif self.interface == "me" and md.modelExchange is None:
+            out.append(Finding("error", "[plant]", "interface = \"me\", but the FMU has no Model "
+                               "Exchange interface; remove the line to co-simulate it"))
+        elif self.interface is None and md.coSimulation is None:
+            out.append(Finding("info", "[plant]", "the FMU has Model Exchange only: the master "
+                               "integrates it (its Dormand-Prince/RODAS3 solver)"))
         for (section, signal), spec in self.ports.items():
             v = variables.get(spec.variable)
             meaning = CANONICAL[(section, signal)][1]
@@ -470,7 +492,7 @@ class PlantMap:
                 outs.append(s.variable)
         outs += [o for o in extra_outputs if o not in outs]
         block = FmuBlock(name, path, inputs=ins, outputs=outs, start=values,
-                         interface=self.interface, **fmu_kwargs)
+                         interface=self.interface_of(path), **fmu_kwargs)
         mp = MappedPlant(self, block)
         mp.initial_applied = applied
         mp.notes = notes
@@ -518,12 +540,18 @@ class MappedPlant:
         system.connect(src, self.port("inputs", signal), spec.from_canonical())
 
     def connect_charger(self, system, charger: str = "charger", *, coolant: bool = True,
-                        current_feedback: str = "command") -> None:
+                        current_feedback: str = "command", rest_steps: int = 1) -> None:
         """Wire a charger with inputs I, V_t, T and outputs I_cmd, T_inf_cmd (such as
         :class:`cosim.control.ChargeController`): plant V_t, T -> charger; charger I_cmd ->
         plant I; T_inf_cmd -> plant T_inf (if mapped and ``coolant``); the charger's I is
         its own previous command (``current_feedback="command"``, the master cuts that
-        self-loop) or nothing (``None``)."""
+        self-loop) or nothing (``None``).
+
+        The loop starts with ``rest_steps`` (default 1) rest steps of the charger's period
+        at zero current before the charger sees its first measurement (:func:`rest_start`):
+        a foreign plant's outputs at t = 0 may not yet reflect its start parameters (it
+        applies them at its first step), and the estimator initialises its SOC from the
+        first voltage it sees. ``rest_steps=0`` connects the charger from t = 0."""
         self.connect_output(system, "V_t", f"{charger}.V_t")
         self.connect_output(system, "T", f"{charger}.T")
         self.connect_input(system, f"{charger}.I_cmd", "I")
@@ -533,6 +561,8 @@ class MappedPlant:
             system.connect(f"{charger}.I_cmd", f"{charger}.I")
         elif current_feedback is not None:
             raise ValueError(f"current_feedback must be 'command' or None, got {current_feedback!r}")
+        if rest_steps:
+            rest_start(system, charger, rest_steps)
 
     def at(self, system, time: float, signal: str, value: float):
         """Schedule: at ``time`` [s] set the plant input of canonical ``signal`` to
@@ -550,3 +580,92 @@ class MappedPlant:
         spec = self.map.spec(section, signal)
         pm = spec.to_canonical()
         return pm.gain * result[self.port(section, signal)] + pm.offset
+
+
+class RestStart(Block):
+    """A charger block that starts ``steps`` of its periods late: over them it holds its
+    ``initial_outputs`` (zero current, its nominal coolant temperature) and sees nothing;
+    at its first real tick it is started (``start``) with the measurement of that tick.
+
+    Why: the estimator of :class:`cosim.control.ChargeController` initialises its SOC by
+    inverting the OCV at the first voltage it is given. A plant that applies its start
+    parameters at its first step shows its own defaults at t = 0; one rest step at zero
+    current gives the charger a real rest voltage instead (at rest no charge moves, so the
+    SOC the estimator reads is the plant's start SOC). Cost: ``steps`` periods of charge time.
+
+    It stands in for the charger in the system (same name, ports, units, feedthrough,
+    period); attributes it does not have itself are those of the charger (``inner``), so
+    events and reads of the charger's attributes reach it.
+    """
+
+    _OWN = frozenset({"inner", "name", "period", "inputs", "outputs", "units", "feedthrough",
+                      "initial_outputs", "steps", "allow_nonfinite", "_left", "_started"})
+
+    def __init__(self, inner, steps: int = 1):
+        if int(steps) != steps or steps < 1:
+            raise ValueError(f"rest steps must be a positive integer, got {steps!r}")
+        io = getattr(inner, "initial_outputs", None)
+        if io is None:
+            raise ValueError(f"{inner!r} declares no initial_outputs: nothing to hold during the "
+                             f"rest step(s)")
+        set_ = object.__setattr__
+        set_(self, "inner", inner)
+        set_(self, "steps", int(steps))
+        for k in ("name", "period", "inputs", "outputs", "units", "feedthrough"):
+            set_(self, k, getattr(inner, k))
+        set_(self, "initial_outputs", tuple(io))
+        # an output whose declared initial value is not finite (e.g. "no estimate yet") is
+        # published as such during the rest: intended, not a numerical failure
+        own = getattr(inner, "allow_nonfinite", ())
+        nan_ports = tuple(p for p, x in zip(inner.outputs, io) if not math.isfinite(x))
+        set_(self, "allow_nonfinite", own if own is True else tuple(own) + nan_ports)
+        set_(self, "_left", int(steps))
+        set_(self, "_started", False)
+
+    def __getattr__(self, name):  # only for names the wrapper does not have
+        if name.startswith("__"):
+            raise AttributeError(name)
+        return getattr(object.__getattribute__(self, "inner"), name)
+
+    def __setattr__(self, name, value):
+        if name in RestStart._OWN:
+            object.__setattr__(self, name, value)
+        else:
+            setattr(self.inner, name, value)
+
+    def start(self, t0, u):
+        object.__setattr__(self, "_left", self.steps)
+        object.__setattr__(self, "_started", False)
+        return self.initial_outputs
+
+    def step(self, t, dt, u):
+        if self._left > 0:
+            object.__setattr__(self, "_left", self._left - 1)
+            return self.initial_outputs
+        inner = self.inner
+        if not self._started:
+            object.__setattr__(self, "_started", True)
+            inner.start(t, u)
+        return inner.step(t, dt, u)
+
+    def finish(self):
+        self.inner.finish()
+
+    def __repr__(self):
+        return f"RestStart({self.inner!r}, steps={self.steps})"
+
+
+def rest_start(system, charger: str = "charger", steps: int = 1) -> RestStart:
+    """Make the charger block ``charger`` of ``system`` start after ``steps`` rest steps at
+    zero current (:class:`RestStart`, in its place in the system); returns the wrapper.
+    Idempotent: a charger already wrapped keeps its wrapper."""
+    blk = system.blocks.get(charger)
+    if blk is None:
+        raise KeyError(f"no block {charger!r} in the system (add the charger before connecting it)")
+    if isinstance(blk, RestStart):
+        return blk
+    if getattr(system, "_started", False):
+        raise RuntimeError(f"rest_start({charger!r}): the system has already started")
+    wrapper = RestStart(blk, steps)
+    system.blocks[charger] = wrapper
+    return wrapper

@@ -15,7 +15,12 @@ own model, by running the slave class directly - not through the master):
 * ``soc``, ``ocv_V``: the OCV curve at 25 degC; ``dOCV_dT_mV_per_K``: the temperature
   coefficient of the rest voltage (zero where the plant's OCV does not depend on T).
 
-Run: ``python models/foreign/truth.py [ecm2rc_variant|nmc811|pybamm_lfp|lfp_hyst ...]``.
+The C plant ``lco_pouch`` (``LcoPouchEcm.c``) is not run here: its parameters are the
+start values of its ``modelDescription.xml``, its tables those of ``LcoPouchEcm_tables.h``,
+and its 1 s resistance the ECM's closed form (T held: the 1 s of Joule heat changes R0
+by less than 1e-5 of itself).
+
+Run: ``python models/foreign/truth.py [ecm2rc_variant|nmc811|pybamm_lfp|lfp_hyst|lco_pouch ...]``.
 """
 import os
 import sys
@@ -157,8 +162,44 @@ def lfp_hyst():
                   f"{s.M_hyst * 1e3:.8g}\nhysteresis_gamma = {s.gamma_hyst:.8g}\n")
 
 
+def c_tables(header: Path) -> dict[str, list[float]]:
+    """The ``static const double NAME[...] = {...};`` arrays of a C header."""
+    import re
+
+    text = header.read_text()
+    return {m.group(1): [float(x) for x in m.group(2).replace("\n", " ").split(",") if x.strip()]
+            for m in re.finditer(r"static const double (\w+)\[\w+\] = \{(.*?)\};", text, re.DOTALL)}
+
+
+def lco_pouch():
+    """LcoPouchEcm (C, Model Exchange): parameters from its model description, tables
+    from its header; R0 = R_series + R_F (1 - exp(-1 s / tau_F)) + R_S (1 - exp(-1 s / tau_S))
+    at 25 degC (the 1 s resistance of a two-RC ECM from rest)."""
+    import math
+
+    from fmpy import read_model_description
+
+    d = HERE / "lco_pouch"
+    md = read_model_description(str(d / "modelDescription.xml"))
+    start = {v.name: float(v.start) for v in md.modelVariables if v.causality == "parameter"}
+    tab = c_tables(d / "LcoPouchEcm_tables.h")
+    ocv, mu = tab["OCV_V"], tab["DOCV_DT_V_PER_K"]
+    n = len(ocv) - 1
+    r0 = (start["seriesResistance"]
+          + start["fastResistance"] * (1.0 - math.exp(-1.0 / start["fastTimeConstant"]))
+          + start["slowResistance"] * (1.0 - math.exp(-1.0 / start["slowTimeConstant"])))
+    d_ = {"capacity_C": start["nominalCapacity"] * 3.6, "R0_ohm": r0,
+          "R_series_ohm": start["seriesResistance"], "mCp_J_per_K": start["heatCapacity"],
+          "hA_W_per_K": start["coolingConductance"], "V_min_V": 3.0, "V_max_V": 4.2,
+          "soc": [k / n for k in range(n + 1)], "ocv_V": ocv, "mu_mV": [x * 1e3 for x in mu]}
+    return _write(d / "LcoPouchEcm_truth.toml", "LcoPouchEcm", d_,
+                  "The OCV table spans 3.0-4.2 V at 25 degC (Ai2020 electrodes), so the window capacity is "
+                  "the model's capacity;\n# beyond the window the OCV falls by 80 V and rises by 60 V per "
+                  "unit of SOC (LcoPouchEcm.c).")
+
+
 PLANTS = {"ecm2rc_variant": ecm2rc_variant, "nmc811": nmc811, "pybamm_lfp": pybamm_lfp,
-          "lfp_hyst": lfp_hyst}
+          "lfp_hyst": lfp_hyst, "lco_pouch": lco_pouch}
 
 if __name__ == "__main__":
     os.environ.setdefault("PYBAMM_DISABLE_TELEMETRY", "true")
