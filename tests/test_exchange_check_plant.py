@@ -241,3 +241,36 @@ def test_map_without_initial_entries_uses_and_reports_the_plants_start(variant_f
     r = s.run(5.0)
     init = mp.initial_state(r)
     assert init["SOC"] == pytest.approx(0.6) and init["T"] == pytest.approx(298.15)
+
+
+# ---- issue 20: the map's [limits] with or without --cell; a Model-Exchange-only plant ----------
+LCO = ROOT / "models" / "foreign" / "lco_pouch"
+
+
+@pytest.fixture(scope="module")
+def lco_fmu(tmp_path_factory):
+    """The C plant (Model Exchange only, window 3.0-4.2 V): its rest voltage at SOC 0.9,
+    4.09 V, is outside the nominal cell's 2.0-3.6 V."""
+    return build_fmu(LCO / "LcoPouchEcm.c", tmp_path_factory.mktemp("lcocheck") / "LcoPouchEcm.fmu")
+
+
+@pytest.mark.parametrize("with_cell", [False, True])
+def test_rest_voltage_is_checked_against_the_maps_limits(lco_fmu, with_cell, capsys):
+    args = ["check-plant", str(lco_fmu), "--map", str(LCO / "LcoPouchEcm.toml"), "--soc0", "0.9"]
+    if with_cell:  # a controller cell file of another window does not change the plant's
+        args += ["--cell", str(ROOT / "cosim" / "data" / "lfp_1p1ah.toml")]
+    assert main(args) == 0
+    out = capsys.readouterr().out
+    line = next(ln for ln in out.splitlines() if "rest voltage:" in ln)
+    assert line.strip().startswith("PASS"), out
+    assert re.search(r"V_t = 4\.08\d+ V .* inside \[3\.0, 4\.2\] V \(the map's \[limits\]\)", line), line
+    assert "Model Exchange only" in out  # no interface key needed
+
+
+def test_without_limits_the_controllers_window_is_used(lco_fmu, tmp_path):
+    text = (LCO / "LcoPouchEcm.toml").read_text().split("[limits]")[0]
+    text = text.replace('fmu = "../../../fmus/LcoPouchEcm.fmu"', "")
+    rep = check_plant(lco_fmu, _map(tmp_path, text), soc0=0.9)
+    [line] = [c for c in rep.checks if c.name == "rest voltage"]
+    assert line.status == "FAIL"
+    assert "outside [2.0, 3.6] V (the controller's cell file)" in line.message

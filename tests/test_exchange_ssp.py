@@ -149,3 +149,25 @@ def test_cli_export_ssp(battery_fmu, ctrl_fmu, tmp_path, capsys):
     assert ctrl.parameters["mode1"] == 2 and ctrl.parameters["c_rate"] == 2.0
     r = run_ssp(out)
     assert r["controller.I_cmd"][10] == pytest.approx(-2.0 * 3921.0 / 3600.0)
+
+
+def test_cli_export_ssp_with_a_mapped_plant_says_when_the_nominal_cell_is_used(ctrl_fmu, tmp_path,
+                                                                                capsys):
+    """A foreign plant is another cell: without --cell the controller FMU runs the nominal
+    cell, and export-ssp says so in one line on stderr; with --cell it says nothing."""
+    fmu = build_fmu(ECM / "ThermalEcm2RCVariant.py", tmp_path / "Variant.fmu",
+                    project_files=[ECM / "ThermalEcm2RC.py"])
+    mapfile = ECM / "ThermalEcm2RCVariant.toml"
+    base = ["export-ssp", "--map", str(mapfile), "--plant", str(fmu), "--controller", str(ctrl_fmu)]
+    assert main(base + ["--out", str(tmp_path / "nominal.ssp")]) == 0
+    err = capsys.readouterr().err
+    lines = err.strip().splitlines()
+    assert len(lines) == 1, err
+    assert "warning" in lines[0] and "without --cell" in lines[0] and "nominal cell" in lines[0]
+    assert str(mapfile) in lines[0] and "2.0-3.6 V" in lines[0]
+    assert "cell_file" not in read_ssp(tmp_path / "nominal.ssp").component("controller").parameters
+    cell = ROOT / "cosim" / "scenarios" / "results" / "foreign-plants" / "ecm2rc" / "cell.toml"
+    assert main(base + ["--cell", str(cell), "--out", str(tmp_path / "cell.ssp")]) == 0
+    assert capsys.readouterr().err == ""
+    params = read_ssp(tmp_path / "cell.ssp").component("controller").parameters
+    assert params["cell_file"] == str(cell.resolve())

@@ -21,9 +21,12 @@ Three stages, each reported line by line (PASS / FAIL / WARN / INFO / SKIP):
    coolant step  300 s      T_inf = ambient + 10 K (if [inputs.T_inf] is mapped)
    ============  =========  ===============================================================
 
-   Checks: the initial SOC is the requested one; the rest voltage is inside the cell's
-   window [V_min, V_max] (a value far outside names the likely unit slip, e.g. mV); the
-   rest temperature is plausible (within 15 K of ambient: catches degC read as K);
+   Checks: the outputs at t = 0 already reflect the start parameters (see below); the
+   initial SOC is the requested one; the rest voltage is inside the cell's window
+   [V_min, V_max] - the map's ``[limits]`` when it has them (the plant's own ratings,
+   with or without ``--cell``), else the controller's cell file - (a value far outside
+   names the likely unit slip, e.g. mV); the rest temperature is plausible (within 15 K
+   of ambient: catches degC read as K);
    charging raises SOC (by about 1C * 300 s / capacity) and the terminal voltage (a fall
    means the current sign is reversed); the fault heat and a warmer coolant raise the
    temperature (by at least half of what the controller's lumped thermal model predicts).
@@ -31,6 +34,18 @@ Three stages, each reported line by line (PASS / FAIL / WARN / INFO / SKIP):
 The thresholds come from the controller's cell model (``cosim.control.DEFAULT_MODEL``
 unless another is given): the test says whether the plant is consistent with what the
 controller assumes, which is what matters for running the controller against it.
+
+Outputs at t = 0. Some plants (simple pythonfmu exports) apply their start parameters
+only at their first step, so their outputs at t = 0 still show their own defaults. That
+is detected physically over the first rest step (I = 0): an SOC output that moves
+(zero current moves no charge), or a voltage or temperature that jumps by more than
+:data:`JUMP_RATIO` times the change of the next step (a relaxation at rest changes by a
+factor exp(h / tau) per step h, so the ratio needs a time constant below
+h / ln(JUMP_RATIO), 0.6 s at 1 s; a cell's rest relaxation and thermal time constants
+are longer, and a plant started from rest has nothing to relax at t = 0). It is a WARN
+("outputs at t = 0 do not reflect the start parameters"); the initial SOC is then
+checked after that first step. The controller loop copes:
+:meth:`~cosim.exchange.portmap.MappedPlant.connect_charger` starts with one rest step.
 
 4. **Model mismatch** between the plant and the controller's model, measured in the same
    runs (plus rest runs at SOC 0.2, 0.5, 0.8 where the map has [initial.SOC]): capacity
@@ -51,8 +66,13 @@ import numpy as np
 
 from cosim.exchange.portmap import PlantMap, PortMapError
 
-__all__ = ["Check", "PlantReport", "check_plant", "PHASES", "mismatch_thresholds", "MISMATCH_SOCS"]
+__all__ = ["JUMP_RATIO", "MISMATCH_SOCS", "PHASES", "Check", "PlantReport", "check_plant",
+           "mismatch_thresholds", "stale_start"]
 MISMATCH_SOCS = (0.2, 0.5, 0.8)
+#: first-step change / second-step change at rest beyond which it is not a relaxation
+JUMP_RATIO = 5.0
+#: smallest first-step jumps reported (a voltage sensor's resolution, 0.1 K, 1e-4 SOC)
+JUMP_MIN = {"V_t": 1e-3, "T": 0.1, "SOC": 1e-4}
 
 #: (name, start [s], end [s]) of the open-loop test phases
 PHASES = (("rest", 0.0, 120.0), ("charge", 120.0, 420.0), ("rest2", 420.0, 480.0),
@@ -170,6 +190,31 @@ def check_plant(fmu: str | os.PathLike, pmap: PlantMap | str | os.PathLike, *,
     return rep
 
 
+def _window(pmap: PlantMap, m) -> tuple[float, float, str]:
+    """(V_min, V_max, source): the map's [limits] where given, else the controller's model."""
+    lim = pmap.limits
+    if "V_min_V" in lim or "V_max_V" in lim:
+        return lim.get("V_min_V", m.V_min), lim.get("V_max_V", m.V_max), "the map's [limits]"
+    return m.V_min, m.V_max, "the controller's cell file"
+
+
+def stale_start(signals: dict[str, np.ndarray]) -> dict[str, tuple[float, float]]:
+    """The outputs whose first rest step (zero current from t = 0) the rest dynamics
+    cannot explain (see the module docstring): {name: (value at t = 0, after the first
+    step)} from canonical ``signals`` {"V_t": ..., "T": ..., "SOC": ...} (at least three
+    samples each, one step apart, at zero current)."""
+    out = {}
+    for name, x in signals.items():
+        if x is None or len(x) < 3:
+            continue
+        d1, d2 = abs(float(x[1] - x[0])), abs(float(x[2] - x[1]))
+        if not (math.isfinite(d1) and math.isfinite(d2)) or d1 <= JUMP_MIN[name]:
+            continue
+        if name == "SOC" or d1 > JUMP_RATIO * d2:  # at rest no charge moves at all
+            out[name] = (float(x[0]), float(x[1]))
+    return out
+
+
 def _sanity_test(rep: PlantReport, fmu: Path, pmap: PlantMap, m, soc0: float, step: float):
     from cosim.blocks import Signal
     from cosim.master import CosimError, System
@@ -217,33 +262,54 @@ def _sanity_test(rep: PlantReport, fmu: Path, pmap: PlantMap, m, soc0: float, st
     v = rep.values
     v.update(V_rest=float(V[k_rest]), T_rest=float(T[k_rest]), V_charged=float(V[k_charge]))
 
-    # initial state
+    # outputs at t = 0: do they reflect the start parameters?
+    stale = stale_start({"V_t": V, "T": T, "SOC": soc})
+    k0 = 1 if stale else 0  # the initial state: after the first rest step when stale
+    if stale:
+        fmt = {"V_t": lambda x: f"{x:.4f} V", "T": lambda x: f"{x - 273.15:.2f} degC",
+               "SOC": lambda x: f"{x:.4f}"}
+        moved = ", ".join(f"{n} {fmt[n](a)} -> {fmt[n](b)}" for n, (a, b) in stale.items())
+        v["stale_start"] = 1.0
+        rep.add("initial outputs", "WARN",
+                f"outputs at t = 0 do not reflect the start parameters: {moved} over the first "
+                f"{float(t[1] - t[0]):g} s step with zero current, which the rest dynamics cannot "
+                f"explain (no charge moves at rest; a relaxation would change by at most "
+                f"{JUMP_RATIO:g} x the next step's change). The plant applies its start "
+                f"parameters at its first step (as simple pythonfmu exports do): read its initial "
+                f"state after one rest step. MappedPlant.connect_charger starts the loop with one "
+                f"rest step at zero current, so the estimator starts from a real rest voltage")
+    else:
+        v["stale_start"] = 0.0
     if has_soc:
-        v["SOC_0"] = float(soc[0])
+        v["SOC_0"] = float(soc[k0])
         if pmap.has("initial", "SOC"):
-            ok = abs(soc[0] - soc0) < 0.01
+            ok = abs(soc[k0] - soc0) < 0.01
+            when = "SOC(0)" if k0 == 0 else f"SOC after the first step ({t[k0]:g} s)"
             rep.add("initial SOC", "PASS" if ok else "FAIL",
-                    f"SOC(0) = {soc[0]:.4f} for a requested {soc0:.4f}" +
+                    f"{when} = {soc[k0]:.4f} for a requested {soc0:.4f}" +
                     ("" if ok else f": check the unit of [initial.SOC] ({pmap.spec('initial', 'SOC').variable})"))
     # rest voltage, at the SOC really used
+    V_lo, V_hi, window_src = _window(pmap, m)
     vr = V[k_rest]
     if has_soc:
-        soc_used = f"SOC {soc[0]:.4f}" + ("" if pmap.has("initial", "SOC") else " (the plant's own start value)")
+        soc_used = f"SOC {soc[k0]:.4f}" + ("" if pmap.has("initial", "SOC") else " (the plant's own start value)")
     elif pmap.has("initial", "SOC"):
         soc_used = f"SOC {soc0} (requested; no [outputs.SOC] to confirm)"
     else:
         soc_used = "the plant's own start SOC (unknown: no [outputs.SOC])"
-    v["SOC_used"] = float(soc[0]) if has_soc else (soc0 if pmap.has("initial", "SOC") else math.nan)
-    if m.V_min <= vr <= m.V_max:
+    v["SOC_used"] = float(soc[k0]) if has_soc else (soc0 if pmap.has("initial", "SOC") else math.nan)
+    v["V_window_min"], v["V_window_max"] = V_lo, V_hi
+    if V_lo <= vr <= V_hi:
         rep.add("rest voltage", "PASS", f"V_t = {vr:.4f} V after 120 s rest at {soc_used}, inside "
-                                        f"[{m.V_min}, {m.V_max}] V")
+                                        f"[{V_lo}, {V_hi}] V ({window_src})")
     else:
         hint = ""
-        if m.V_min <= vr * 1e-3 <= m.V_max:
+        if V_lo <= vr * 1e-3 <= V_hi:
             hint = f": {vr:.1f} looks like mV - set unit = \"mV\" in [outputs.V_t]"
         elif not math.isfinite(vr) or vr <= 0:
             hint = ": check [outputs.V_t] (variable and unit)"
-        rep.add("rest voltage", "FAIL", f"V_t = {vr:.6g} V at rest is outside [{m.V_min}, {m.V_max}] V{hint}")
+        rep.add("rest voltage", "FAIL", f"V_t = {vr:.6g} V at rest at {soc_used} is outside "
+                                        f"[{V_lo}, {V_hi}] V ({window_src}){hint}")
     # rest temperature
     tr = T[k_rest]
     if abs(tr - T_amb) <= 15.0:
@@ -406,7 +472,7 @@ def _mismatch(rep, fmu, pmap, m, t, V, T, soc, k_rest, step):
                 continue
             pts.append((s, V_rest))
     elif soc is not None:
-        pts.append((float(soc[0]), float(V[k_rest])))
+        pts.append((float(soc[k_rest]), float(V[k_rest])))
     if pts:
         f_tol, why = tol["V_offset"]
         parts, bad = [], False

@@ -6,8 +6,8 @@
 * ``cosim export-ssp [--plant FMU [--map MAP]] [--controller FMU] [--out loop.ssp]
   [--ssp-version 2.0|1.0] ...``
 * ``cosim run-ssp ARCHIVE [--stop-time S] [--step S] [--jacobi] [--fmpy] [--csv OUT]``
-* ``cosim export-foreign [--only ecm2rc|pybamm_lfp]``: build the foreign-plant FMUs of
-  ``models/foreign/`` into ``fmus/``.
+* ``cosim export-foreign [--only NAME]``: build the foreign-plant FMUs of
+  ``models/foreign/`` into ``fmus/`` (pythonfmu slaves; the C plant with the system C compiler).
 
 Exit codes: 0 success, 1 a failed check or build, 2 bad arguments.
 """
@@ -25,6 +25,8 @@ FOREIGN = {
     "nmc811": ("models/foreign/nmc811/Nmc811Ecm.py", "models/foreign/nmc811/Nmc811Ecm.toml"),
     "lfp_hyst": ("models/foreign/lfp_hyst/LfpHysteresisEcm.py",
                  "models/foreign/lfp_hyst/LfpHysteresisEcm.toml"),
+    "lco_pouch": ("models/foreign/lco_pouch/LcoPouchEcm.c",  # C, Model Exchange only
+                  "models/foreign/lco_pouch/LcoPouchEcm.toml"),
 }
 #: extra files a slave script imports (packed into the FMU's resources)
 FOREIGN_PROJECT_FILES = {"ecm2rc_variant": ("models/foreign/ecm2rc/ThermalEcm2RC.py",)}
@@ -133,6 +135,14 @@ def _cmd_export_ssp(args) -> int:
         params["c_rate"] = args.c_rate
     if args.cell:
         params["cell_file"] = str(Path(args.cell).resolve())
+    elif pmap is not None:
+        # a mapped plant is another cell: say that the controller is designed for ours
+        from cosim.control import DEFAULT_MODEL
+
+        print(f"cosim export-ssp: warning: --map {args.map} without --cell: the controller uses "
+              f"the nominal cell ({DEFAULT_MODEL.cell.name}, {DEFAULT_MODEL.V_min}-"
+              f"{DEFAULT_MODEL.V_max} V, {DEFAULT_MODEL.Q_C:.5g} C), not the plant's; give --cell "
+              f"CELL.toml (e.g. from `cosim identify`)", file=sys.stderr)
     out = write_ssp(args.out, plant, ctrl, plant_map=pmap, soc0=args.soc0,
                     controller_parameters=params, step=args.step, stop_time=args.stop_time,
                     coolant=not args.no_coolant, ssp_version=args.ssp_version)
@@ -241,7 +251,7 @@ def configure(sub) -> None:
                    help="CCCV constant-current rate in C, with --mode1 cccv (default: the "
                         "controller FMU's start value, 1C)")
     p.add_argument("--cell", help="cell TOML of the controller's model, a controller parameter "
-                                  "(default the nominal cell)")
+                                  "(default the nominal cell; with --map a warning says so)")
     p.add_argument("--step", type=float, default=1.0, help="communication step [s] (default 1)")
     p.add_argument("--stop-time", dest="stop_time", type=float, default=2000.0, help="stop time [s] (default 2000)")
     p.add_argument("--ssp-version", dest="ssp_version", choices=("2.0", "1.0"), default="2.0",
