@@ -32,7 +32,7 @@ STUDY_HELP = {
     "fault-case-2": "Fig. 10: a 3 W fault at t = 10 min",
     "entropy": "Fig. 11: keep charging / zero current / discharge after detection",
     "threshold": "f_th from 200 Monte-Carlo no-fault charges; detection delays",
-    "foreign-plants": "identify four foreign plant FMUs, then charges, a 5 W fault, false alarms",
+    "foreign-plants": "identify five foreign plant FMUs, then charges, a 5 W fault, false alarms",
     "all": "every study above into OUT/<study>, and one OUT/report.md",
 }
 

@@ -1,7 +1,8 @@
-"""`cosim run foreign-plants`: the controller against four plant FMUs this project did not
+"""`cosim run foreign-plants`: the controller against five plant FMUs this project did not
 write, each with the cell file ``cosim identify`` wrote for it (issue 11, acceptance).
 
-Plants (``models/foreign/``, built with pythonfmu into the output folder):
+Plants (``models/foreign/``, built with pythonfmu - or, for the C plant, the system C
+compiler - into the output folder):
 
 * ``ecm2rc``: the issue's two-RC LFP ECM (``ThermalEcm2RCVariant``: capacity -8 %, heat
   capacity +10 %, hA -10 %, Arrhenius R0, Prada2013 OCV; current positive on charge, degC);
@@ -10,7 +11,11 @@ Plants (``models/foreign/``, built with pythonfmu into the output folder):
   entropic coefficients; mA positive on discharge, mV, K);
 * ``lfp_hyst``: an LFP two-RC ECM with OCV hysteresis (``LfpHysteresisEcm``: Plett's
   one-state model, M = 15 mV, gamma = 120; Prada2013 OCV, capacity +3 %; starts on its
-  discharge branch; current positive on charge, degC, percent).
+  discharge branch; current positive on charge, degC, percent);
+* ``lco_pouch``: a LiCoO2|graphite 2.28 Ah pouch cell (Ai2020 OCV, 3.0-4.2 V) written in C
+  as an FMI 2.0 Model Exchange FMU only (``LcoPouchEcm.c``: the master integrates it), two
+  RC pairs, steep ends beyond the window (80 / 60 V per unit of SOC); mA positive on
+  charge, degC, coolant in degF, fault heat in mW, percent (issue 20, item 6).
 
 Per plant: identification against the true parameters (the ``*_truth.toml`` sidecars,
 never read by the controller); LQ and CC-CV charges from SOC 0.2 and 0.6 to 0.98 (end
@@ -51,6 +56,9 @@ PLANTS = {
     "lfp_hyst": (FOREIGN / "lfp_hyst" / "LfpHysteresisEcm.py", (),
                  FOREIGN / "lfp_hyst" / "LfpHysteresisEcm.toml",
                  FOREIGN / "lfp_hyst" / "LfpHysteresisEcm_truth.toml"),
+    "lco_pouch": (FOREIGN / "lco_pouch" / "LcoPouchEcm.c", (),
+                  FOREIGN / "lco_pouch" / "LcoPouchEcm.toml",
+                  FOREIGN / "lco_pouch" / "LcoPouchEcm_truth.toml"),
 }
 #: acceptance bounds of issue 11
 BOUNDS = {"capacity_rel": 0.01, "R0_rel": 0.05, "mCp_rel": 0.05, "hA_rel": 0.05, "ocv_rms_mV": 5.0,
@@ -136,7 +144,7 @@ def closed_loop(name: str, fmu, cell_path, mode1: str, soc0: float, t_end_s: flo
     to SOC_R (stops when the charger is idle) or, with ``fault_W``, a fault run to
     ``t_end_s``. Measurements through :class:`cosim.sweep.runs.NoisySensor` when a sigma
     is given. Returns the figures (true SOC from the plant's SOC output)."""
-    from cosim.exchange.portmap import PlantMap
+    from cosim.exchange.portmap import PlantMap, rest_start
     from cosim.master import System
     from cosim.sweep.runs import NoisySensor
 
@@ -156,6 +164,7 @@ def closed_loop(name: str, fmu, cell_path, mode1: str, soc0: float, t_end_s: flo
         mp.connect_input(s, "charger.I_cmd", "I")
         mp.connect_input(s, "charger.T_inf_cmd", "T_inf")
         s.connect("charger.I_cmd", "charger.I")
+        rest_start(s, "charger")  # one rest step first, as connect_charger does
     else:
         mp.connect_charger(s)
     if fault_W:
