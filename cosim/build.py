@@ -29,10 +29,8 @@ from xml.etree import ElementTree as ET
 from . import __version__
 from .cell import cell_file_path, load_raw
 
-REPO_ROOT = Path(__file__).resolve().parent.parent
-MODELS_DIR = REPO_ROOT / "models"
-FMI_GLUE_DIR = MODELS_DIR / "fmi"
-FMUS_DIR = REPO_ROOT / "fmus"
+from .resources import ResourceError, fmus_dir, models_dir, source_checkout
+
 GLUE_SOURCES = ("instance.c", "solver.c")
 GLUE_HEADERS = ("model_api.h",)
 
@@ -45,6 +43,25 @@ VARIABILITIES = ("constant", "fixed", "tunable", "discrete", "continuous")
 
 class BuildError(RuntimeError):
     """The model files are inconsistent or the C build failed."""
+
+
+def __getattr__(name: str):
+    """The former path constants, resolved through :mod:`cosim.resources` when read:
+    ``MODELS_DIR`` (model sources), ``FMI_GLUE_DIR``, ``FMUS_DIR`` (default output) and
+    ``REPO_ROOT`` (the source checkout; an installed package has none)."""
+    if name == "MODELS_DIR":
+        return models_dir()
+    if name == "FMI_GLUE_DIR":
+        return models_dir() / "fmi"
+    if name == "FMUS_DIR":
+        return fmus_dir()
+    if name == "REPO_ROOT":
+        root = source_checkout()
+        if root is None:
+            raise ResourceError("cosim.build.REPO_ROOT: this battery-cosim is installed, not run from "
+                                "a source checkout (use cosim.resources.models_dir() / fmus_dir())")
+        return root
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
 # --------------------------------------------------------------------------- units
@@ -142,7 +159,7 @@ def _eval_start(expr, cell: dict, where: str):
 
 def load_model(name: str = "battery") -> Model:
     """Read and check ``models/<name>/model.toml`` against the cell file it names."""
-    directory = MODELS_DIR / name
+    directory = models_dir() / name
     path = directory / "model.toml"
     with open(path, "rb") as fh:
         raw = tomllib.load(fh)
@@ -439,7 +456,7 @@ def _input_hash(model: Model, fmi_version: str) -> str:
     h = hashlib.sha256(f"{__version__}|{fmi_version}|{CS_SETTINGS}".encode())
     files = list(model.input_files) + [Path(__file__)]
     files += [model.directory / s for s in model.sources]
-    files += sorted(FMI_GLUE_DIR.glob("*.[ch]"))
+    files += sorted((models_dir() / "fmi").glob("*.[ch]"))
     for f in files:
         h.update(f.name.encode())
         h.update(f.read_bytes())
@@ -449,7 +466,7 @@ def _input_hash(model: Model, fmi_version: str) -> str:
 def fmu_path(name: str = "battery", fmi_version: str = "2.0", out_dir: Path | None = None) -> Path:
     model_id = load_model(name).identifier
     suffix = "" if fmi_version == "2.0" else "-fmi3"
-    return Path(out_dir or FMUS_DIR) / f"{model_id}{suffix}.fmu"
+    return Path(out_dir or fmus_dir()) / f"{model_id}{suffix}.fmu"
 
 
 def build_fmu(name: str = "battery", fmi_version: str = "2.0", out_dir: Path | None = None,
@@ -480,7 +497,7 @@ def build_fmu(name: str = "battery", fmi_version: str = "2.0", out_dir: Path | N
         for s in model.sources:
             shutil.copy2(model.directory / s, src / s)
         for s in list(GLUE_SOURCES) + [glue] + list(GLUE_HEADERS):
-            shutil.copy2(FMI_GLUE_DIR / s, src / s)
+            shutil.copy2(models_dir() / "fmi" / s, src / s)
         (src / "model_config.h").write_text(config_h)
         (src / "model_config.c").write_text(config_c)
         if fmi_version == "2.0":
@@ -525,16 +542,17 @@ def validate(path: Path) -> list[str]:
 def build_all(force: bool = False, out_dir: Path | None = None) -> list[Path]:
     """Build every model under models/ (folders with a model.toml), FMI 2.0 and 3.0."""
     paths = []
-    for d in sorted(MODELS_DIR.iterdir()):
+    for d in sorted(models_dir().iterdir()):
         if (d / "model.toml").exists():
             for version in ("2.0", "3.0"):
                 paths.append(build_fmu(d.name, version, out_dir=out_dir, force=force))
     return paths
 
 
-def ensure_fmus() -> dict[str, Path]:
-    """Build the plant FMUs if missing or stale; {'2.0': path, '3.0': path}."""
-    return {v: build_fmu("battery", v) for v in ("2.0", "3.0")}
+def ensure_fmus(out_dir: Path | None = None) -> dict[str, Path]:
+    """Build the plant FMUs if missing or stale; {'2.0': path, '3.0': path}
+    (default folder :func:`cosim.resources.fmus_dir`)."""
+    return {v: build_fmu("battery", v, out_dir=out_dir) for v in ("2.0", "3.0")}
 
 
 # --------------------------------------------------------------------------- reference result
@@ -582,9 +600,13 @@ def simulate_reference(fmu: Path, model_name: str = "battery"):
 
 
 def write_reference(model_name: str = "battery") -> Path:
-    """Regenerate ``models/<name>/<Id>_ref.csv`` from the FMI 2.0 FMU (after a reviewed change)."""
+    """Regenerate ``models/<name>/<Id>_ref.csv`` from the FMI 2.0 FMU (after a reviewed change;
+    a source checkout only: the file is committed)."""
     import numpy as np
 
+    if source_checkout() is None:
+        raise ResourceError("the reference result is a committed file of the source checkout: "
+                            "rewrite it there, not in an installed package")
     model = load_model(model_name)
     res = simulate_reference(build_fmu(model_name, "2.0"), model_name)[::REFERENCE_DECIMATION]
     out = model.directory / f"{model.identifier}_ref.csv"

@@ -24,7 +24,6 @@ mu(SOC)        entropic coefficient dOCV/dT                V/K
 from __future__ import annotations
 
 import math
-import tomllib
 from dataclasses import dataclass, field
 from importlib import resources
 from pathlib import Path
@@ -187,6 +186,12 @@ def cell_file_path(name: str = DEFAULT_CELL_FILE) -> Path:
 def load_raw(path: str | Path | None = None) -> dict:
     """The cell TOML as a dict (used by the FMU build to generate C sources)."""
     p = Path(path) if path is not None else cell_file_path()
+    try:
+        import tomllib
+    except ImportError:  # Python 3.10: the controller FMU's worker (cosim.tomlsubset)
+        from cosim.tomlsubset import loads
+
+        return loads(p.read_text(encoding="utf-8"), source=str(p))
     with open(p, "rb") as fh:
         return tomllib.load(fh)
 

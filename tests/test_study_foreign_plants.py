@@ -4,7 +4,7 @@ cell file ``cosim identify`` wrote for it, under the unchanged controller stack.
 * live: the study in quick mode (the three ECM plants: the issue's LFP variant, the
   NMC811 cell and the LFP cell with OCV hysteresis) through the CLI, its table asserted
   against the issue's bounds;
-* the committed full run (``cosim/scenarios/results/foreign-plants``, all four plants
+* the committed full run (``results/foreign-plants``, all four plants
   including PyBaMM's SPMe, which takes minutes) asserted the same way, from the raw
   numbers (not from the study's own pass/fail column).
 """
@@ -20,7 +20,7 @@ import pytest
 from cosim.cli import main
 
 ROOT = Path(__file__).resolve().parents[1]
-COMMITTED = ROOT / "cosim" / "scenarios" / "results" / "foreign-plants"
+COMMITTED = ROOT / "results" / "foreign-plants"
 SOC_R = 0.98
 
 

@@ -13,6 +13,14 @@
   (:mod:`cosim.exchange.controller_worker`).
 * :mod:`cosim.exchange.ssp` - SSP 1.0/2.0: the closed loop as an archive; running SSPs of other tools.
 """
-from cosim.exchange.portmap import CANONICAL, PlantMap, PortMapError, PortSpec
-
 __all__ = ["CANONICAL", "PlantMap", "PortMapError", "PortSpec"]
+
+
+def __getattr__(name: str):
+    """The port-map names, imported on first use: the controller FMU's worker imports
+    this package and must not need the port-map reader (nor tomllib on Python 3.10)."""
+    if name in __all__:
+        from cosim.exchange import portmap
+
+        return getattr(portmap, name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

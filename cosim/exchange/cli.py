@@ -7,7 +7,8 @@
   [--ssp-version 2.0|1.0] ...``
 * ``cosim run-ssp ARCHIVE [--stop-time S] [--step S] [--jacobi] [--fmpy] [--csv OUT]``
 * ``cosim export-foreign [--only ecm2rc|pybamm_lfp]``: build the foreign-plant FMUs of
-  ``models/foreign/`` into ``fmus/``.
+  ``models/foreign/`` into ``fmus/`` (:func:`cosim.resources.fmus_dir`); needs the extra
+  ``export`` (pythonfmu).
 
 Exit codes: 0 success, 1 a failed check or build, 2 bad arguments.
 """
@@ -16,23 +17,21 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
+#: plant name -> (slave script, port map), relative to the model sources (cosim.resources.models_dir)
 FOREIGN = {
-    "ecm2rc": ("models/foreign/ecm2rc/ThermalEcm2RC.py", "models/foreign/ecm2rc/ThermalEcm2RC.toml"),
-    "pybamm_lfp": ("models/foreign/pybamm_lfp/PybammSPMeLFP.py",
-                   "models/foreign/pybamm_lfp/PybammSPMeLFP.toml"),
-    "ecm2rc_variant": ("models/foreign/ecm2rc/ThermalEcm2RCVariant.py",
-                       "models/foreign/ecm2rc/ThermalEcm2RCVariant.toml"),
-    "nmc811": ("models/foreign/nmc811/Nmc811Ecm.py", "models/foreign/nmc811/Nmc811Ecm.toml"),
-    "lfp_hyst": ("models/foreign/lfp_hyst/LfpHysteresisEcm.py",
-                 "models/foreign/lfp_hyst/LfpHysteresisEcm.toml"),
+    "ecm2rc": ("foreign/ecm2rc/ThermalEcm2RC.py", "foreign/ecm2rc/ThermalEcm2RC.toml"),
+    "pybamm_lfp": ("foreign/pybamm_lfp/PybammSPMeLFP.py", "foreign/pybamm_lfp/PybammSPMeLFP.toml"),
+    "ecm2rc_variant": ("foreign/ecm2rc/ThermalEcm2RCVariant.py", "foreign/ecm2rc/ThermalEcm2RCVariant.toml"),
+    "nmc811": ("foreign/nmc811/Nmc811Ecm.py", "foreign/nmc811/Nmc811Ecm.toml"),
+    "lfp_hyst": ("foreign/lfp_hyst/LfpHysteresisEcm.py", "foreign/lfp_hyst/LfpHysteresisEcm.toml"),
 }
 #: extra files a slave script imports (packed into the FMU's resources)
-FOREIGN_PROJECT_FILES = {"ecm2rc_variant": ("models/foreign/ecm2rc/ThermalEcm2RC.py",)}
+FOREIGN_PROJECT_FILES = {"ecm2rc_variant": ("foreign/ecm2rc/ThermalEcm2RC.py",)}
 
 
-def _repo() -> Path:
-    from cosim.build import REPO_ROOT
-    return Path(REPO_ROOT)
+def _models() -> Path:
+    from cosim.resources import models_dir
+    return models_dir()
 
 
 def _controller_model(cell):
@@ -99,13 +98,17 @@ def _cmd_export_controller(args) -> int:
 
 
 def _cmd_export_foreign(args) -> int:
+    from cosim.extras import require
+    from cosim.resources import fmus_dir
+
+    require("export")
     from cosim.exchange.pfmu import build_fmu
 
     names = [args.only] if args.only else list(FOREIGN)
     for n in names:
         script, _ = FOREIGN[n]
-        extra = [_repo() / f for f in FOREIGN_PROJECT_FILES.get(n, ())]
-        print(build_fmu(_repo() / script, _repo() / "fmus", project_files=extra))
+        extra = [_models() / f for f in FOREIGN_PROJECT_FILES.get(n, ())]
+        print(build_fmu(_models() / script, fmus_dir(), project_files=extra))
     return 0
 
 
@@ -122,7 +125,9 @@ def _cmd_export_ssp(args) -> int:
         plant = pmap.fmu_path()
     else:
         plant = Path(build.ensure_fmus()["2.0"])
-    ctrl = Path(args.controller) if args.controller else _repo() / "fmus" / "ChargeController.fmu"
+    from cosim.exchange.controller_fmu import default_path
+
+    ctrl = Path(args.controller) if args.controller else default_path(2)
     if not ctrl.is_file():
         if args.controller:
             print(f"cosim export-ssp: no controller FMU at {ctrl}", file=sys.stderr)

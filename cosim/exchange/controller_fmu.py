@@ -36,9 +36,7 @@ from cosim.exchange.controller_worker import COMMANDS, LAYOUT, MAGIC
 __all__ = ["export_controller", "controller_block", "ControllerBuildError", "INPUTS", "OUTPUTS",
            "MODEL_IDENTIFIER", "SOURCES_DIR"]
 
-HERE = Path(__file__).resolve().parent
 MODEL_IDENTIFIER = "ChargeController"
-SOURCES_DIR = HERE.parent.parent / "models" / "controller"
 INPUTS = ("I", "V_t", "T")
 OUTPUTS = ("I_cmd", "T_inf_cmd", "mode", "f_hat", "SOC_hat")
 DESCRIPTION = ("Charge controller (Sattarzadeh et al., Fig. 3): state estimator, sliding-mode "
@@ -51,10 +49,32 @@ _HEADERS = ("controller.h", "worker_link.h")
 _FMI_SOURCE = {2: "fmi2_controller.c", 3: "fmi3_controller.c"}
 _GENERATED = ("controller_vars.h", "controller_vars.c")
 
-#: the parts of the package the worker needs at run time (bundled in resources/)
-_BUNDLE = ["__init__.py", "blocks.py", "cell.py", "ports.py", "data", "control", "estimation",
-           "exchange/__init__.py", "exchange/portmap.py", "exchange/controller_core.py",
-           "exchange/controller_worker.py"]
+#: the module the FMU's worker process runs; it and its import closure are bundled
+#: (cosim.exchange.bundle) in resources/cosim/
+WORKER_MODULE = "cosim.exchange.controller_worker"
+#: the script the binary starts (resources/LAUNCHER): runs WORKER_MODULE with the resources
+#: folder first on sys.path (a script's folder is sys.path[0]; no -P flag, which Python 3.10
+#: lacks, and never the host's working directory)
+LAUNCHER = "controller_worker_main.py"
+_LAUNCHER_TEXT = f"""\
+# Started by the ChargeController FMU's binary: `python -B {LAUNCHER} FD`.
+# This folder is sys.path[0]: the bundled cosim package below it is the one imported.
+import runpy
+
+runpy.run_module({WORKER_MODULE!r}, run_name="__main__", alter_sys=True)
+"""
+
+
+def __getattr__(name: str):
+    if name == "SOURCES_DIR":  # the C sources of the binary (models/controller)
+        return _sources_dir()
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
+
+def _sources_dir() -> Path:
+    from cosim.resources import models_dir
+
+    return models_dir() / "controller"
 
 
 class ControllerBuildError(RuntimeError):
@@ -81,6 +101,7 @@ def generate_c_tables(token: str) -> tuple[str, str]:
     h += [f"#define CTRL_VR_{r['name']} {r['vr']}" for r in rows]
     cell = next(r for r in rows if r["name"] == "cell_file")
     h.append(f"#define CTRL_CELL_FILE_START {_c_string(cell['start'])}")
+    h.append(f"#define CTRL_WORKER_LAUNCHER {_c_string(LAUNCHER)}")
     h += ["", "enum { CTRL_NONE, CTRL_REAL, CTRL_INTEGER, CTRL_STRING };",
           "enum { CTRL_CAUS_NONE, CTRL_CAUS_PARAMETER, CTRL_CAUS_INPUT, CTRL_CAUS_OUTPUT, "
           "CTRL_CAUS_INDEPENDENT };",
@@ -251,16 +272,16 @@ def compile_controller(sources: list[Path], include_dirs: list[Path], output: Pa
                                    + proc.stdout + proc.stderr)
 
 
+def worker_bundle():
+    """The files of the package the worker needs (:class:`cosim.exchange.bundle.Bundle`)."""
+    from cosim.exchange.bundle import Bundle
+
+    return Bundle.of(WORKER_MODULE)
+
+
 def _stage_package(dst_root: Path) -> None:
-    src = HERE.parent
-    dst = dst_root / "cosim"
-    for rel in _BUNDLE:
-        s, d = src / rel, dst / rel
-        d.parent.mkdir(parents=True, exist_ok=True)
-        if s.is_dir():
-            shutil.copytree(s, d, ignore=shutil.ignore_patterns("__pycache__", "*.pyc"))
-        else:
-            shutil.copy2(s, d)
+    worker_bundle().copy_to(dst_root)
+    (dst_root / LAUNCHER).write_text(_LAUNCHER_TEXT)
 
 
 def _token(fmi_version: int, interpreter: str) -> str:
@@ -268,15 +289,17 @@ def _token(fmi_version: int, interpreter: str) -> str:
     from, so the same inputs give the same FMU."""
     h = hashlib.sha256(f"{fmi_version}|{interpreter}|{variable_table()}|{LAYOUT}|{COMMANDS}".encode())
     for name in sorted(set(_COMMON_SOURCES) | set(_FMI_SOURCE.values()) | set(_HEADERS)):
-        h.update(name.encode() + (SOURCES_DIR / name).read_bytes())
+        h.update(name.encode() + (_sources_dir() / name).read_bytes())
     return "{" + str(uuid.uuid5(uuid.NAMESPACE_URL, "battery-cosim:ChargeController:" + h.hexdigest())) + "}"
 
 
 def default_path(fmi_version: int) -> Path:
-    from cosim.build import REPO_ROOT
+    """``ChargeController[-fmi3].fmu`` in :func:`cosim.resources.fmus_dir` (``fmus/`` of a
+    source checkout, else the per-user cache)."""
+    from cosim.resources import fmus_dir
 
     name = "ChargeController.fmu" if fmi_version == 2 else "ChargeController-fmi3.fmu"
-    return Path(REPO_ROOT) / "fmus" / name
+    return fmus_dir() / name
 
 
 def export_controller(dest: str | Path | None = None, fmi_version: int = 2,
@@ -301,7 +324,7 @@ def export_controller(dest: str | Path | None = None, fmi_version: int = 2,
         src = root / "sources"
         src.mkdir(parents=True)
         for name in list(_COMMON_SOURCES) + [_FMI_SOURCE[fmi_version]] + list(_HEADERS):
-            shutil.copy2(SOURCES_DIR / name, src / name)
+            shutil.copy2(_sources_dir() / name, src / name)
         header, table = generate_c_tables(token)
         (src / "controller_vars.h").write_text(header)
         (src / "controller_vars.c").write_text(table)
@@ -322,7 +345,7 @@ def export_controller(dest: str | Path | None = None, fmi_version: int = 2,
         _stage_package(res)
         doc = root / "documentation"
         doc.mkdir()
-        shutil.copy2(SOURCES_DIR / "README.md", doc / "index.md")
+        shutil.copy2(_sources_dir() / "README.md", doc / "index.md")
         dest.parent.mkdir(parents=True, exist_ok=True)
         partial = dest.with_name(dest.name + ".partial")
         with zipfile.ZipFile(partial, "w", zipfile.ZIP_DEFLATED) as zf:

@@ -1,9 +1,10 @@
 """The Python side of the controller FMU: a worker process driving the controller stack.
 
 The FMU's binary (``models/controller/``, native C, no libpython) starts this module as
-``<interpreter> -B -P -m cosim.exchange.controller_worker FD`` with ``PYTHONPATH`` = the FMU's
-``resources/`` folder (which carries the ``cosim`` modules), and talks to it over a
-shared memory block inherited as file descriptor ``FD``:
+``<interpreter> -B resources/controller_worker_main.py FD`` (a launcher that runs this
+module with the FMU's ``resources/`` folder, which carries the ``cosim`` modules, first
+on ``sys.path``; Python >= 3.10 with numpy and scipy), and talks to it over a shared
+memory block inherited as file descriptor ``FD``:
 
 * two process-shared POSIX semaphores in the block: ``req`` (host -> worker, "a command
   is ready") and ``ack`` (worker -> host, "the reply is ready"). A semaphore counts its
@@ -17,7 +18,7 @@ shared memory block inherited as file descriptor ``FD``:
 The layout (:data:`LAYOUT`) is defined here once; the export writes it into the C
 header of the binary. Commands: HELLO (the worker's first reply, after importing numpy,
 scipy and cosim: an interpreter that lacks them answers an error naming what is
-missing), INIT (a fresh :class:`~cosim.exchange.controller_core.ControllerCore` with the
+missing; a warning when the C kernel cannot be built there, e.g. without a compiler), INIT (a fresh :class:`~cosim.exchange.controller_core.ControllerCore` with the
 parameters, then ``initialize``), SAMPLE (inputs in, outputs out at the present
 communication point), STEP (``do_step``), RESET and QUIT. All control logic is the
 Python stack's; this module only moves numbers.
@@ -217,13 +218,26 @@ def main(argv: list[str]) -> int:
     try:
         hello = _versions()
         worker = _Worker(block)
+        status, kernel = _kernel_status()
     except BaseException as e:  # noqa: BLE001 - e.g. numpy missing: tell the host why
         block.reply("ERROR", f"the Python interpreter {sys.executable} cannot run the controller: "
-                             f"{type(e).__name__}: {e} (it needs numpy, scipy and the cosim "
-                             f"modules in the FMU's resources; sys.path = {sys.path})")
+                             f"{type(e).__name__}: {e} (it needs Python >= 3.10, numpy, scipy and "
+                             f"the cosim modules in the FMU's resources; sys.path = {sys.path})")
         return 1
-    block.reply("OK", f"controller worker pid {os.getpid()}: {hello}")
+    block.reply(status, f"controller worker pid {os.getpid()}: {hello}; {kernel}")
     return worker.serve(parent)
+
+
+def _kernel_status() -> tuple[str, str]:
+    """Whether the controller's C kernel runs here (built on first use from its bundled
+    source): ("OK", text), or ("WARNING", why not: the Python stack runs, same results,
+    slower), said once, in the reply to HELLO."""
+    from cosim.control import fastpath
+
+    if fastpath.available():
+        return "OK", "the controller's C kernel is built"
+    return "WARNING", (f"the controller's C kernel is unavailable ({fastpath.unavailable_reason()}): "
+                       "the Python controller stack runs instead (same results, slower)")
 
 
 if __name__ == "__main__":

@@ -25,6 +25,7 @@ struct controller {
     char *name;
     char resources[PATH_LEN];
     char interpreter[PATH_LEN];
+    char why[PATH_LEN + 256]; /* how find_interpreter chose it (for the log) */
     ctrl_logger log;
     void *log_env;
     int logging_on;
@@ -62,52 +63,109 @@ static void set_start_values(controller *c) {
     c->outputs_stale = 1;
 }
 
-/* first line of <resources>/interpreter.txt, or COSIM_CONTROLLER_PYTHON */
-static int find_interpreter(controller *c) {
-    char path[PATH_LEN + 32];
-    const char *env = getenv("COSIM_CONTROLLER_PYTHON");
-    const char *source = "the environment variable COSIM_CONTROLLER_PYTHON";
-    FILE *f;
-    size_t len;
-    if (env && *env) {
-        snprintf(c->interpreter, sizeof c->interpreter, "%s", env);
-    } else {
-        snprintf(path, sizeof path, "%s/interpreter.txt", c->resources);
-        f = fopen(path, "r");
-        if (!f || !fgets(c->interpreter, sizeof c->interpreter, f)) {
-            ctrl_log(c, CTRL_ERROR, "cannot read the Python interpreter's path from %s: %s (the file "
-                     "is written by `cosim export-controller`; or set COSIM_CONTROLLER_PYTHON)",
-                     path, f ? "empty file" : strerror(errno));
-            if (f)
-                fclose(f);
-            return -1;
-        }
-        fclose(f);
-        source = path;
-    }
-    len = strlen(c->interpreter);
-    while (len > 0 && (c->interpreter[len - 1] == '\n' || c->interpreter[len - 1] == '\r' ||
-                       c->interpreter[len - 1] == ' '))
-        c->interpreter[--len] = '\0';
-    if (len == 0 || (strchr(c->interpreter, '/') && access(c->interpreter, X_OK) != 0)) {
-        ctrl_log(c, CTRL_ERROR, "the Python interpreter '%s' (from %s) %s: the controller FMU runs "
-                 "its Python controller stack in that interpreter (with numpy and scipy); export "
-                 "the FMU again with `cosim export-controller` on this machine or set "
-                 "COSIM_CONTROLLER_PYTHON", c->interpreter, source,
-                 len == 0 ? "is empty" : (errno == ENOENT ? "does not exist" : "is not executable"));
-        return -1;
-    }
-    return 0;
+/* Strip trailing newline, carriage return and blanks. */
+static size_t trim_end(char *s) {
+    size_t len = strlen(s);
+    while (len > 0 && (s[len - 1] == '\n' || s[len - 1] == '\r' || s[len - 1] == ' ' || s[len - 1] == '\t'))
+        s[--len] = '\0';
+    return len;
 }
 
+/* `name` on PATH: its full path into `out`; 0 if found (an executable file). */
+static int which(const char *name, char *out, size_t n) {
+    const char *path = getenv("PATH");
+    while (path && *path) {
+        const char *end = strchr(path, ':');
+        size_t len = end ? (size_t)(end - path) : strlen(path);
+        if (len > 0 && len < n) {
+            snprintf(out, n, "%.*s/%s", (int)len, path, name);
+            if (access(out, X_OK) == 0)
+                return 0;
+        }
+        path = end ? end + 1 : NULL;
+    }
+    return -1;
+}
+
+/* The worker's interpreter, in this order: the environment variable
+ * COSIM_CONTROLLER_PYTHON; the path in <resources>/interpreter.txt (the exporting
+ * interpreter) if it exists here; python3 on PATH. c->why says which and why. */
+static int find_interpreter(controller *c) {
+    char path[PATH_LEN + 32], named[PATH_LEN], found[PATH_LEN];
+    const char *env = getenv("COSIM_CONTROLLER_PYTHON");
+    const char *txt_state = "cannot be read";
+    FILE *f;
+    if (env && *env) {
+        snprintf(c->interpreter, sizeof c->interpreter, "%s", env);
+        trim_end(c->interpreter);
+        if (!strchr(c->interpreter, '/')) { /* a bare name: resolved on PATH */
+            if (which(c->interpreter, found, sizeof found) != 0) {
+                ctrl_log(c, CTRL_ERROR, "the Python interpreter '%s' (from the environment variable "
+                         "COSIM_CONTROLLER_PYTHON) is not on PATH", c->interpreter);
+                return -1;
+            }
+            snprintf(c->interpreter, sizeof c->interpreter, "%s", found);
+        } else if (access(c->interpreter, X_OK) != 0) {
+            ctrl_log(c, CTRL_ERROR, "the Python interpreter '%s' (from the environment variable "
+                     "COSIM_CONTROLLER_PYTHON) %s: the controller FMU runs its Python controller "
+                     "stack in that interpreter (Python >= 3.10 with numpy and scipy)", c->interpreter,
+                     errno == ENOENT ? "does not exist" : "is not executable");
+            return -1;
+        }
+        snprintf(c->why, sizeof c->why, "from the environment variable COSIM_CONTROLLER_PYTHON");
+        return 0;
+    }
+    named[0] = '\0';
+    snprintf(path, sizeof path, "%s/interpreter.txt", c->resources);
+    f = fopen(path, "r");
+    if (f) {
+        if (fgets(named, sizeof named, f) && trim_end(named) > 0) {
+            int usable = strchr(named, '/') ? access(named, X_OK) == 0
+                                            : which(named, found, sizeof found) == 0;
+            if (usable) {
+                fclose(f);
+                snprintf(c->interpreter, sizeof c->interpreter, "%s", strchr(named, '/') ? named : found);
+                snprintf(c->why, sizeof c->why, "named in resources/interpreter.txt (the exporting "
+                         "interpreter); COSIM_CONTROLLER_PYTHON is not set");
+                return 0;
+            }
+            txt_state = !strchr(named, '/') ? "is not on PATH"
+                        : (errno == ENOENT ? "does not exist here" : "is not executable");
+        } else {
+            txt_state = "is empty";
+        }
+        fclose(f);
+    } else {
+        txt_state = "is missing";
+    }
+    if (which("python3", found, sizeof found) == 0) {
+        snprintf(c->interpreter, sizeof c->interpreter, "%s", found);
+        if (named[0])
+            snprintf(c->why, sizeof c->why, "python3 on PATH: COSIM_CONTROLLER_PYTHON is not set and "
+                     "'%.1000s' named in resources/interpreter.txt %s", named, txt_state);
+        else
+            snprintf(c->why, sizeof c->why, "python3 on PATH: COSIM_CONTROLLER_PYTHON is not set and "
+                     "resources/interpreter.txt %s", txt_state);
+        return 0;
+    }
+    ctrl_log(c, CTRL_ERROR, "no Python interpreter for the controller's worker: COSIM_CONTROLLER_PYTHON "
+             "is not set, %s%s%s (resources/interpreter.txt) %s, and there is no python3 on PATH; set "
+             "COSIM_CONTROLLER_PYTHON to a Python >= 3.10 with numpy and scipy", named[0] ? "'" : "",
+             named[0] ? named : "the interpreter", named[0] ? "'" : "", txt_state);
+    return -1;
+}
+
+/* Start the worker; its HELLO reply is logged with the interpreter's choice: as a
+ * warning when the worker warns (e.g. no C compiler: the Python stack runs). */
 static int start_worker(controller *c) {
     char msg[MSG_LEN];
     int rc = link_start(&c->link, c->interpreter, c->resources, START_TIMEOUT_S, msg, sizeof msg);
-    if (rc == LINK_OK) {
-        ctrl_log(c, CTRL_OK, "%s", msg);
+    if (rc == LINK_OK || rc == LINK_WARNING) {
+        ctrl_log(c, rc == LINK_OK ? CTRL_OK : CTRL_WARNING, "%s; interpreter %s (%s)", msg,
+                 c->interpreter, c->why);
         return 0;
     }
-    ctrl_log(c, CTRL_ERROR, "%s", msg);
+    ctrl_log(c, CTRL_ERROR, "%s; interpreter %s (%s)", msg, c->interpreter, c->why);
     link_stop(&c->link);
     return -1;
 }

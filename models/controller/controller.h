@@ -14,8 +14,9 @@ typedef void (*ctrl_logger)(void *env, const char *instance, int status, const c
                             const char *message);
 typedef struct controller controller;
 
-/* Reads the interpreter from <resources_dir>/interpreter.txt (or the environment
- * variable COSIM_CONTROLLER_PYTHON), starts the worker and waits for it to be ready.
+/* Finds the worker's interpreter (COSIM_CONTROLLER_PYTHON, else the path in
+ * <resources_dir>/interpreter.txt if it exists, else python3 on PATH), starts the
+ * worker and waits for it to be ready; the log says which interpreter and why.
  * NULL (after an error message to `log`) when that fails. */
 controller *ctrl_instantiate(const char *instance_name, const char *resources_dir,
                              ctrl_logger log, void *log_env, int logging_on);

@@ -150,24 +150,28 @@ static int spawn_worker(worker_link *w, int fd, const char *interpreter, const c
     posix_spawnattr_t attr;
     sigset_t none, defaults;
     char fd_arg[16];
-    char *argv[7];
+    char *argv[5];
+    char *launcher = (char *)malloc(strlen(pythonpath) + sizeof(CTRL_WORKER_LAUNCHER) + 1);
     char *pp = (char *)malloc(strlen(pythonpath) + sizeof("PYTHONPATH="));
     char **env = pp ? worker_environment(pp) : NULL;
     int rc;
-    if (!env) {
+    if (!env || !launcher) {
         free(pp);
+        free(env);
+        free(launcher);
         snprintf(msg, n, "out of memory");
         return -1;
     }
     sprintf(pp, "PYTHONPATH=%s", pythonpath);
+    sprintf(launcher, "%s/%s", pythonpath, CTRL_WORKER_LAUNCHER);
     snprintf(fd_arg, sizeof fd_arg, "%d", WORKER_FD);
     argv[0] = (char *)interpreter;
     argv[1] = (char *)"-B"; /* no bytecode written into the (possibly read-only) resources */
-    argv[2] = (char *)"-P"; /* no working directory on sys.path: cosim from the resources only */
-    argv[3] = (char *)"-m";
-    argv[4] = (char *)"cosim.exchange.controller_worker";
-    argv[5] = fd_arg;
-    argv[6] = NULL;
+    /* a script in the resources: its folder, not the working directory, is sys.path[0]
+     * (what -P does, which Python 3.10 lacks), so the bundled cosim is imported */
+    argv[2] = launcher;
+    argv[3] = fd_arg;
+    argv[4] = NULL;
     posix_spawn_file_actions_init(&fa);
     posix_spawn_file_actions_adddup2(&fa, fd, WORKER_FD); /* dup2 clears close-on-exec */
     posix_spawn_file_actions_addopen(&fa, 0, "/dev/null", O_RDONLY, 0);
@@ -195,6 +199,7 @@ static int spawn_worker(worker_link *w, int fd, const char *interpreter, const c
     posix_spawnattr_destroy(&attr);
     free(pp);
     free(env);
+    free(launcher);
     if (rc != 0) {
         snprintf(msg, n, "cannot start the Python interpreter %s: %s", interpreter, strerror(rc));
         w->pid = 0;
@@ -250,7 +255,7 @@ int link_start(worker_link *w, const char *interpreter, const char *pythonpath, 
     if (rc != LINK_OK) {
         char why[512];
         snprintf(why, sizeof why, "%s", msg);
-        snprintf(msg, n, "%s before it was ready (is %s a Python 3.11+ interpreter?)", why, interpreter);
+        snprintf(msg, n, "%s before it was ready (is %s a Python >= 3.10 interpreter?)", why, interpreter);
         return LINK_DEAD;
     }
     return reply_status(w, msg, n);

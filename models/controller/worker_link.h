@@ -19,9 +19,11 @@ typedef struct {
     unsigned char *shm;   /* the shared block, NULL when not mapped */
 } worker_link;
 
-/* Start `interpreter -B -P -m cosim.exchange.controller_worker 3` with PYTHONPATH =
- * `pythonpath` and wait up to `timeout_s` for its first reply (HELLO). Returns LINK_OK
- * (hello text in `msg`), LINK_ERROR (the worker's reason in `msg`) or LINK_DEAD. */
+/* Start `interpreter -B <pythonpath>/CTRL_WORKER_LAUNCHER 3` (the launcher runs
+ * cosim.exchange.controller_worker) with PYTHONPATH = `pythonpath` (the FMU's resources)
+ * and wait up to `timeout_s` for its first reply (HELLO). Returns LINK_OK or
+ * LINK_WARNING (hello text in `msg`), LINK_ERROR (the worker's reason in `msg`) or
+ * LINK_DEAD. */
 int link_start(worker_link *w, const char *interpreter, const char *pythonpath,
                double timeout_s, char *msg, size_t msg_len);
 
