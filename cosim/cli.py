@@ -16,6 +16,8 @@ import sys
 from pathlib import Path
 
 from . import build
+from .extras import EXTRAS, STUDY_EXTRAS, MissingExtra, require, study_extras
+from .resources import ResourceError
 
 BENCHMARKS = ("bench_plant", "bench_master", "bench_control", "bench_studies", "bench_sweep", "bench_isolation",
               "bench_controller_fmu", "bench_identify", "bench_stiff")
@@ -35,6 +37,18 @@ STUDY_HELP = {
     "foreign-plants": "identify four foreign plant FMUs, then charges, a 5 W fault, false alarms",
     "all": "every study above into OUT/<study>, and one OUT/report.md",
 }
+
+
+def _needs(study: str) -> str:
+    """`` [needs aging]`` for ``cosim run --help`` (cosim.extras.STUDY_EXTRAS)."""
+    if study == "all":
+        names = study_extras("all", studies=STUDY_HELP)
+        return f" [needs {', '.join(names)}]" if names else ""
+    names = STUDY_EXTRAS.get(study, ())
+    if not names:
+        return ""
+    note = " (pybamm not with --quick)" if study == "foreign-plants" else ""
+    return f" [needs {', '.join(names)}{note}]"
 
 
 class UsageError(Exception):
@@ -92,7 +106,8 @@ class _HelpFormatter(argparse.ArgumentDefaultsHelpFormatter, argparse.RawDescrip
 
 
 def _cmd_build(args) -> int:
-    for path in build.build_all(force=args.force):
+    out = output_folder(args.out) if args.out else None
+    for path in build.build_all(force=args.force, out_dir=out):
         print(path)
     if args.reference:
         print(build.write_reference())
@@ -120,6 +135,8 @@ def _cmd_run(args) -> int:
 
     if args.study not in STUDIES:
         raise UsageError(f"unknown study {args.study!r}; choose from: {', '.join(STUDIES)}")
+    for extra in study_extras(args.study, quick=args.quick, studies=STUDIES):
+        require(extra)
     out = output_folder(args.out or Path("out") / args.study)
     build.ensure_fmus()
     summary = STUDIES[args.study](out, quick=args.quick)
@@ -156,8 +173,18 @@ def _cmd_simulate(args) -> int:
     return 0
 
 
+def _benchmarks_dir() -> Path:
+    from .resources import benchmarks_dir
+
+    folder = benchmarks_dir()
+    if folder is None:
+        raise UsageError("the benchmarks run from a source checkout of battery-cosim "
+                         "(benchmarks/ is not installed with the package): run cosim bench there")
+    return folder
+
+
 def _load_benchmark(name: str):
-    path = build.REPO_ROOT / "benchmarks" / f"{name}.py"
+    path = _benchmarks_dir() / f"{name}.py"
     if not path.exists():
         return None
     spec = importlib.util.spec_from_file_location(f"benchmarks.{name}", path)
@@ -167,13 +194,14 @@ def _load_benchmark(name: str):
 
 
 def _cmd_bench(args) -> int:
+    _benchmarks_dir()
     build.ensure_fmus()
     selected = args.only or BENCHMARKS
     for name in selected:
         module = _load_benchmark(name)
         if module is None:
             if args.only:
-                print(f"cosim bench: no benchmark {name!r} in {build.REPO_ROOT / 'benchmarks'}", file=sys.stderr)
+                print(f"cosim bench: no benchmark {name!r} in {_benchmarks_dir()}", file=sys.stderr)
                 return 2
             continue
         print(f"# {name}", flush=True)
@@ -194,10 +222,10 @@ def _dispatch(args) -> int:
     from .config import ConfigError
     from .sweep.spec import SpecError
 
-    where = f"cosim {args.command}"
+    where = f"cosim {args.command}" + (f" {args.study}" if args.command == "run" else "")
     try:
         return args.func(args)
-    except (UsageError, ConfigError, SpecError) as exc:
+    except (UsageError, ConfigError, SpecError, MissingExtra, ResourceError) as exc:
         print(f"{where}: {exc}", file=sys.stderr)
         return 2
     except build.BuildError as exc:
@@ -219,17 +247,22 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
 
     p = sub.add_parser("build", help="compile models/* into fmus/*.fmu (FMI 2.0 and 3.0)")
+    p.add_argument("--out", help="output folder, created if missing (default: fmus/ of a source "
+                                 "checkout, else the per-user cache $XDG_CACHE_HOME/cosim/fmus)")
     p.add_argument("--force", action="store_true", help="rebuild even if nothing changed")
     p.add_argument("--reference", action="store_true",
                    help="also rewrite the reference result CSV (models/battery/<Id>_ref.csv) "
                         "from the freshly built FMU")
     p.set_defaults(func=_cmd_build)
 
-    studies = "\n".join(f"  {name:<16}{STUDY_HELP.get(name, '')}" for name in STUDIES)
+    studies = "\n".join(f"  {name:<16}{STUDY_HELP.get(name, '')}{_needs(name)}" for name in STUDIES)
+    extras = "\n".join(f"  {e.name:<16}{e.what}: {e.install}" for e in EXTRAS.values()
+                       if any(e.name in x for x in STUDY_EXTRAS.values()))
     p = sub.add_parser("run", help="run a study of the paper: cosim run STUDY --out DIR",
                        description="Run a study of the paper: CSV results, PNG figures, "
                                    "summary.json and report.md in the output folder.",
-                       epilog="studies:\n" + studies)
+                       epilog="studies:\n" + studies + "\n\noptional extras the studies marked [...] "
+                              "need (all of them: pip install 'battery-cosim[all]'):\n" + extras)
     p.add_argument("study", metavar="STUDY", help="study name (listed below)")
     p.add_argument("--out", help="output folder, created if missing (default out/STUDY)")
     p.add_argument("--quick", action="store_true", help="short horizon, for smoke runs and tests")

@@ -54,9 +54,11 @@ def _is_package(name: str, root: Path) -> bool:
     return f is not None and f.name == "__init__.py"
 
 
-def module_imports(name: str, root: Path = _PKG_DIR) -> set[str]:
-    """Names of the ``cosim`` modules that module ``name`` imports (all import
-    statements of its file; ``from X import Y`` gives X, and X.Y where Y is a module)."""
+def module_imports(name: str, root: Path = _PKG_DIR, probe: Path | None = None) -> set[str]:
+    """Names of the ``cosim`` modules that module ``name`` (a file under ``root``) imports:
+    all import statements of its file; ``from X import Y`` gives X, and X.Y where Y is a
+    module of the package under ``probe`` (default ``root``)."""
+    probe = root if probe is None else probe
     path = _module_file(name, root)
     if path is None:
         raise ModuleNotFoundError(f"{name}: no such module under {root}")
@@ -78,7 +80,7 @@ def module_imports(name: str, root: Path = _PKG_DIR) -> set[str]:
             found.add(target)
             for a in node.names:
                 sub = f"{target}.{a.name}"
-                if _module_file(sub, root) is not None:
+                if _module_file(sub, probe) is not None:
                     found.add(sub)
     return found
 
@@ -149,16 +151,17 @@ class Bundle:
             shutil.copy2(self.root / rel.relative_to(PACKAGE), target)
 
 
-def unresolved_imports(folder: Path) -> dict[str, set[str]]:
+def unresolved_imports(folder: Path, source: Path = _PKG_DIR) -> dict[str, set[str]]:
     """For a copied bundle (``folder/cosim/...``): module -> the ``cosim`` modules it
-    imports that are not in the folder. Empty when the bundle is closed."""
+    imports that are not in the folder (``from cosim import x`` is a module import where
+    ``x`` is a module of the package at ``source``). Empty when the bundle is closed."""
     root = Path(folder) / PACKAGE
     missing: dict[str, set[str]] = {}
     for f in sorted(root.rglob("*.py")):
         rel = f.relative_to(root).with_suffix("")
         parts = [p for p in rel.parts if p != "__init__"]
         name = ".".join([PACKAGE, *parts])
-        gaps = {n for n in module_imports(name, root)
+        gaps = {n for n in module_imports(name, root, probe=Path(source))
                 for n in _with_parents(n) if _module_file(n, root) is None}
         if gaps:
             missing[name] = gaps

@@ -35,8 +35,11 @@ from pathlib import Path
 
 import numpy as np
 
+from cosim.resources import models_dir
+
+#: the folder holding the ``cosim`` package (PYTHONPATH of the PyBaMM worker process)
 ROOT = Path(__file__).resolve().parents[2]
-FOREIGN = ROOT / "models" / "foreign"
+FOREIGN = models_dir() / "foreign"
 
 #: name -> (slave script, project files, port map, truth sidecar)
 PLANTS = {
@@ -287,7 +290,7 @@ def _pybamm_subprocess(out: Path, n_false: int) -> dict:
     env = dict(os.environ, PYBAMM_DISABLE_TELEMETRY="true")
     env["PYTHONPATH"] = str(ROOT) + os.pathsep + env.get("PYTHONPATH", "")
     proc = subprocess.run([sys.executable, "-m", "cosim.scenarios.foreign_plants", "--worker", "pybamm_lfp",
-                           str(out), str(n_false)], capture_output=True, text=True, env=env, cwd=str(ROOT))
+                           str(Path(out).resolve()), str(n_false)], capture_output=True, text=True, env=env)
     path = Path(out) / "pybamm_lfp" / "plant.json"
     if not path.exists():
         raise RuntimeError(f"the PyBaMM study worker wrote no results (exit {proc.returncode}):\n"
