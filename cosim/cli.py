@@ -135,8 +135,12 @@ def _cmd_run(args) -> int:
 
     if args.study not in STUDIES:
         raise UsageError(f"unknown study {args.study!r}; choose from: {', '.join(STUDIES)}")
-    for extra in study_extras(args.study, quick=args.quick, studies=STUDIES):
-        require(extra)
+    try:
+        for extra in study_extras(args.study, quick=args.quick, studies=STUDIES):
+            require(extra)
+    except MissingExtra as exc:  # one line naming the study and the extra, before any work
+        print(f"cosim run {args.study}: {exc}", file=sys.stderr)
+        return 2
     out = output_folder(args.out or Path("out") / args.study)
     build.ensure_fmus()
     summary = STUDIES[args.study](out, quick=args.quick)
@@ -222,7 +226,7 @@ def _dispatch(args) -> int:
     from .config import ConfigError
     from .sweep.spec import SpecError
 
-    where = f"cosim {args.command}" + (f" {args.study}" if args.command == "run" else "")
+    where = f"cosim {args.command}"
     try:
         return args.func(args)
     except (UsageError, ConfigError, SpecError, MissingExtra, ResourceError) as exc:

@@ -21,7 +21,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-__all__ = ["source_checkout", "models_dir", "fmus_dir", "benchmarks_dir", "results_dir", "ResourceError"]
+__all__ = ["ResourceError", "benchmarks_dir", "fmus_dir", "models_dir", "results_dir", "source_checkout"]
 
 _PACKAGE_DIR = Path(__file__).resolve().parent
 #: name of the model sources inside an installed package (pyproject.toml: package-dir)

@@ -28,7 +28,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from cosim.control import ChargeController, GainTable, LQDesign, DEFAULT_MODEL
+from cosim.control import DEFAULT_MODEL, ChargeController, GainTable, LQDesign
 from cosim.exchange.bundle import unresolved_imports
 from cosim.exchange.controller_fmu import export_controller, worker_bundle
 from cosim.fmu import FmuBlock
@@ -45,7 +45,7 @@ def fmpy_host(fmu: Path, inputs: Path, outputs: Path, env: dict, cwd: Path) -> s
     """tests/_fmpy_host.py in this test's Python (it has fmpy), under ``env -i``."""
     return subprocess.run(["env", "-i", *[f"{k}={v}" for k, v in env.items()], sys.executable,
                            str(HERE / "_fmpy_host.py"), str(fmu), str(inputs), str(outputs)],
-                          cwd=cwd, capture_output=True, text=True, timeout=300)
+                          cwd=cwd, capture_output=True, text=True, timeout=300, check=False)
 
 
 def c_host(fmu: Path, inputs: Path, outputs: Path, env: dict, cwd: Path) -> subprocess.CompletedProcess:
@@ -63,13 +63,13 @@ def _fresh_venv(base_python: str, folder: Path, pins: list[str]) -> Path:
     """A virtual environment of ``base_python`` with numpy and scipy only (``pins`` first,
     unpinned if those versions are not to be had); skips when pip cannot install them."""
     clean = {k: v for k, v in os.environ.items() if not k.startswith("PYTHON")}  # no PYTHONPATH
-    proc = subprocess.run([base_python, "-m", "venv", str(folder)], capture_output=True, text=True, env=clean)
+    proc = subprocess.run([base_python, "-m", "venv", str(folder)], capture_output=True, text=True, env=clean, check=False)
     if proc.returncode != 0:
         pytest.skip(f"{base_python} cannot make a virtual environment: {proc.stderr.strip()[-300:]}")
     py = folder / "bin" / "python"
     for spec in (pins, ["numpy", "scipy"]):
         proc = subprocess.run([str(py), "-m", "pip", "install", "--quiet", *spec],
-                              capture_output=True, text=True, timeout=600, env=clean)
+                              capture_output=True, text=True, timeout=600, env=clean, check=False)
         if proc.returncode == 0:
             break
     else:
@@ -88,7 +88,7 @@ def _python310() -> str | None:
     for c in filter(None, candidates):
         try:
             out = subprocess.run([c, "-c", "import sys; print(sys.version_info[:2] == (3, 10))"],
-                                 capture_output=True, text=True, timeout=30)
+                                 capture_output=True, text=True, timeout=30, check=False)
         except OSError:
             continue
         if out.returncode == 0 and out.stdout.strip() == "True":
@@ -196,7 +196,7 @@ def test_bundle_is_closed_and_derived_from_the_code(tmp_path):
             "c.initialize(0.0); import cosim.exchange.controller_worker; "
             "print(' '.join(sorted(m for m in sys.modules if m.startswith('cosim'))))")
     proc = subprocess.run([sys.executable, "-B", "-I", "-c", code, str(tmp_path)], capture_output=True,
-                          text=True, cwd=tmp_path)
+                          text=True, cwd=tmp_path, check=False)
     assert proc.returncode == 0, proc.stderr
     assert set(proc.stdout.split()) <= set(b.modules)
 

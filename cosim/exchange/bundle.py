@@ -129,7 +129,7 @@ class Bundle:
     root: Path                # the package folder the files were found in
 
     @classmethod
-    def of(cls, start: str, root: Path = _PKG_DIR) -> "Bundle":
+    def of(cls, start: str, root: Path = _PKG_DIR) -> Bundle:
         root = Path(root)
         modules = sorted(import_closure(start, root))
         files: set[Path] = set()

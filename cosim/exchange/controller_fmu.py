@@ -11,10 +11,12 @@ ModelStructure; in this project's master use :func:`controller_block`).
 The binary is native C (``models/controller/``), compiled here with the system C
 compiler (warnings as errors) against fmpy's FMI headers; it loads in any C host (no
 libpython). It runs the Python controller stack in a worker process
-(:mod:`cosim.exchange.controller_worker`) started with the interpreter named in
-``resources/interpreter.txt`` (the one running the export; a host can override it
-with the environment variable ``COSIM_CONTROLLER_PYTHON``), which needs numpy and scipy.
-The ``cosim`` modules the worker needs travel in ``resources/cosim/``. The C sources
+(:mod:`cosim.exchange.controller_worker`), started with the first of: the environment
+variable ``COSIM_CONTROLLER_PYTHON``, the interpreter named in ``resources/interpreter.txt``
+(the one running the export) if it exists on the target, ``python3`` on ``PATH``; any
+Python >= 3.10 with numpy and scipy. The ``cosim`` modules the worker needs travel in
+``resources/cosim/``: the import closure of the worker module with the data files of its
+packages, derived from the code (:mod:`cosim.exchange.bundle`). The C sources
 (and, for FMI 3.0, ``sources/buildDescription.xml``) are in the FMU.
 """
 from __future__ import annotations

@@ -60,13 +60,16 @@ def main(args) -> int:
         return 0
     from cosim.cli import output_folder
 
-    output_folder(out)  # an unusable path: one line, exit status 2 (cosim.cli)
     if args.serial:
         executor, workers = "serial", None
     elif args.scheduler or (spec.scheduler and args.workers is None):
         executor, workers = args.scheduler or spec.scheduler, None
+        from cosim.extras import require
+
+        require("dask")  # before any work: one line, exit status 2 (cosim.cli)
     else:
         executor, workers = "local", args.workers if args.workers is not None else spec.workers
+    output_folder(out)  # an unusable path: one line, exit status 2 (cosim.cli)
     progress = True if args.progress else (False if args.no_progress else None)
     try:
         res = sweep.run(out, executor, workers=workers, progress=progress,

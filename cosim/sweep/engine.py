@@ -560,11 +560,14 @@ def _is_dask_client(obj) -> bool:
 
 
 def _dask():
+    from cosim.extras import MissingExtra, require
+
     try:
+        require("dask")
         import distributed
-    except ImportError as e:
-        raise SweepError("a Dask scheduler needs the optional extra: "
-                         "pip install 'battery-cosim[dask]' (dask[distributed])") from e
+    except (ImportError, MissingExtra) as e:
+        raise SweepError(str(e) if isinstance(e, MissingExtra) else
+                         f"needs dask.distributed: pip install 'battery-cosim[dask]' ({e})") from e
     return distributed
 
 
