@@ -34,7 +34,7 @@ from cosim.scenarios.foreign_plants import controller_for
 ROOT = Path(__file__).resolve().parents[1]
 ECM = ROOT / "models" / "foreign" / "ecm2rc"
 MAP = ECM / "ThermalEcm2RCVariant.toml"
-CELL = ROOT / "cosim" / "scenarios" / "results" / "foreign-plants" / "ecm2rc" / "cell.toml"
+CELL = ROOT / "results" / "foreign-plants" / "ecm2rc" / "cell.toml"
 SOC_R = 0.98
 
 LAZY = textwrap.dedent('''
