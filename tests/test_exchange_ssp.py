@@ -166,7 +166,7 @@ def test_cli_export_ssp_with_a_mapped_plant_says_when_the_nominal_cell_is_used(c
     assert "warning" in lines[0] and "without --cell" in lines[0] and "nominal cell" in lines[0]
     assert str(mapfile) in lines[0] and "2.0-3.6 V" in lines[0]
     assert "cell_file" not in read_ssp(tmp_path / "nominal.ssp").component("controller").parameters
-    cell = ROOT / "cosim" / "scenarios" / "results" / "foreign-plants" / "ecm2rc" / "cell.toml"
+    cell = ROOT / "results" / "foreign-plants" / "ecm2rc" / "cell.toml"
     assert main(base + ["--cell", str(cell), "--out", str(tmp_path / "cell.ssp")]) == 0
     assert capsys.readouterr().err == ""
     params = read_ssp(tmp_path / "cell.ssp").component("controller").parameters
