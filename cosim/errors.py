@@ -5,7 +5,8 @@ re-exports them (``from cosim.master import FmuError`` keeps working).
 """
 from __future__ import annotations
 
-__all__ = ["CosimError", "FmuError", "NonFiniteError", "AlgebraicLoopError", "FmuTerminate"]
+__all__ = ["CosimError", "FmuError", "NonFiniteError", "AlgebraicLoopError",
+           "InitializationLoopError", "FmuTerminate"]
 
 
 class CosimError(RuntimeError):
@@ -49,6 +50,17 @@ class AlgebraicLoopError(CosimError, ValueError):
         super().__init__(message)
         self.blocks = list(blocks)
         self.connections = list(connections)
+
+
+class InitializationLoopError(AlgebraicLoopError):
+    """A loop of FMUs whose outputs at the start time depend on each other's did not
+    settle in initialization mode; ``blocks`` and ``connections`` name it, ``time`` is
+    the start time [s]."""
+
+    def __init__(self, message, blocks, connections, time=None):
+        super().__init__(message, blocks, connections)
+        self.time = time
+        self.function = "initialization"
 
 
 class FmuTerminate(Exception):

@@ -19,6 +19,12 @@ foreign calls and no Python call per block. A block is fast when it has a callab
 ``start(t0, u)``, ``finish()``, ``set(name, value)``
     As for every block; ``set`` is how scheduled events reach a variable that is not
     an input port.
+``enter_initialization(t0)``, ``initialization_outputs(u)`` (optional)
+    A block that has them can be evaluated more than once at t0: the master settles a
+    loop of such blocks at the start time (:mod:`cosim.master`, "Initialization") by
+    calling ``enter_initialization`` on each, then ``initialization_outputs(u)`` (set
+    the inputs, return the outputs) in rounds, then ``start(t0, u)``, which ends the
+    initialization.
 attributes
     ``inputs``, ``outputs``, ``units``, ``direct_feedthrough`` (bool),
     ``feedthrough``/``init_feedthrough`` (inputs that act directly on the outputs),

@@ -701,6 +701,16 @@ class _Worker:
         self.block = blk
         return True
 
+    def op_enter_initialization(self, t0, start_values):
+        b = self.block
+        for n, v in start_values.items():
+            b.start_values[n] = v
+        b.enter_initialization(t0)
+        return True
+
+    def op_initialization_outputs(self, u):
+        return tuple(self.block.initialization_outputs(u))
+
     def op_start(self, t0, u, start_values, dt):
         b = self.block
         for n, v in start_values.items():

@@ -53,14 +53,49 @@ blocks and the connections. A cycle closed by a non-direct edge is cut there (th
 input sees the source's value of the previous tick); ``System.schedule()`` lists it.
 State blocks never take part in a loop: they break every cycle through them.
 
-ModelStructure of FMUs. In the default (sampled) mode the dependencies of the FMU
-outputs on its inputs are used for initialization only: blocks start in an order in
-which the blocks feeding an FMU input that its outputs depend on start first, so the
-outputs at t0 are consistent with those inputs; a cycle at t0 (controller <-> plant)
-is cut at the FMU, which is initialized with the inputs known so far: the outputs of
-blocks already started or declaring ``initial_outputs``, and its own start values for
-the others (a Python block without ``initial_outputs`` has no value before it starts).
-With ``direct_feedthrough=True`` they also define the block's direct edges (above).
+ModelStructure of FMUs. The dependencies of the FMU outputs on its inputs during a
+run (``<Outputs>``) define the block's direct edges with ``direct_feedthrough=True``
+(above) and are not used in the default (sampled) mode; those at the start time
+(``<InitialUnknowns>``) order the start-up (below).
+
+Initialization. Every block starts once, at t0 (``start(t0, u)``; an FMU: instantiate,
+start values, initialization mode, inputs ``u``, exit), in this order:
+
+* a block starts when every block feeding it has started, with their outputs at t0;
+* a connection whose source has not computed its outputs yet leaves the destination's
+  input at its own start value (an FMU's from its model description); the source
+  holds no value before that: an FMU output's ``start`` attribute is none, a Python
+  block has values only if it declares ``initial_outputs``. So no FMU input is ever
+  set from an output that has not been computed;
+* in a cycle, a block whose missing inputs its outputs at t0 do not depend on starts
+  first: a Python block's ``init_feedthrough`` (default ``feedthrough``) names the
+  inputs they depend on; an FMU's are read from ``<ModelStructure><InitialUnknowns>``
+  (FMI 3: ``<InitialUnknown>``; an output listed without ``dependencies`` depends on
+  every input, an output not listed is ``initial="exact"`` and depends on none). An
+  input fed by a Python block declaring ``initial_outputs`` does not hold its block
+  back either (it is given those): the charger <-> plant loop starts the plant with the
+  charger's initial outputs, then the charger with the plant's outputs at t0;
+* when every remaining block waits for an input its outputs at t0 depend on, the FMUs
+  of a loop that no other waiting block feeds (the strongly connected component of
+  those connections; the first such in the order of addition) are settled together:
+  all enter initialization mode, then, in rounds, every one gets the inputs computed
+  in the previous round (its start values in the first, for sources not computed yet)
+  and returns its outputs, until no exchanged value changes by more than
+  ``INIT_RTOL`` * max(|value|, 1) in a round; then each exits initialization mode with
+  the settled inputs (gathered before the first exit). The rounds are Jacobi
+  iterations, so the result does not depend on the order the blocks were added in.
+  A loop that does not settle in ``INIT_MAX_ROUNDS`` rounds, or whose values become
+  non-finite, raises :class:`InitializationLoopError` naming its blocks and
+  connections. A loop with one FMU is cut there, a loop without FMUs at its first
+  block in the order of addition (the FMU, or that block, starts with the inputs known
+  so far); a Python block in a loop starts once, after the loop's FMUs.
+
+The closed loop "plant FMU <-> controller FMU" (both sampled) is therefore one settled
+loop: the plant is initialized with its own coolant start value, not with the
+controller's output slot, whatever the order of addition. The ticks after t0 still
+follow step 6 above: with Gauss-Seidel and two state blocks in a loop the later block
+sees the earlier one's new outputs, so the order of addition matters there (Jacobi, or
+a controller FMU with ``direct_feedthrough=True``, does not depend on it).
 
 Stop time. ``run(t_end)`` with ``t_end`` off the grid runs the ticks up to the last
 one before it and then one shortened step of every block to ``t_end`` (all blocks at
@@ -128,7 +163,8 @@ from typing import Any, Callable, Iterable, Sequence
 import numpy as np
 
 from .blocks import Block
-from .errors import AlgebraicLoopError, CosimError, FmuError, FmuTerminate, NonFiniteError
+from .errors import (AlgebraicLoopError, CosimError, FmuError, FmuTerminate,
+                     InitializationLoopError, NonFiniteError)
 from .fastblock import FastOps, is_fast_block
 from .ports import PortMap, check_connection, check_kinds
 from .recorder import Observer, Progress, Recorder, SignalView, write_csv
@@ -137,7 +173,8 @@ from .tickloop import OBSERVER, STOP, BlockTick, Gather, StopTest, TickSpec
 
 __all__ = [
     "System", "Result", "Event", "StopCondition", "StopInfo", "FiredEvent",
-    "CosimError", "FmuError", "AlgebraicLoopError", "FmuTerminate", "NonFiniteError",
+    "CosimError", "FmuError", "AlgebraicLoopError", "InitializationLoopError", "FmuTerminate",
+    "NonFiniteError",
 ]
 
 
@@ -371,6 +408,150 @@ class _Conn:
     mapping: PortMap
     src: str
     dst: str
+
+
+# ---- start-up order (module docstring, "Initialization") ---------------------------------
+#: most rounds of the iteration of a loop at t0 in initialization mode
+INIT_MAX_ROUNDS = 1000
+#: a loop at t0 has settled when no exchanged value changes in a round by more than this
+#: times max(|value|, 1) (SI units): far above double round-off, far below any resolution
+#: of a physical quantity
+INIT_RTOL = 1e-12
+
+
+@dataclass
+class _InitStep:
+    """One step of the start-up: start the blocks in ``blocks`` one after the other
+    (``loop`` False: one block), or settle the FMUs of a loop at t0 in initialization
+    mode first (``loop`` True; ``conns``: the connections among them)."""
+
+    blocks: list
+    loop: bool = False
+    conns: list = None
+
+
+def _can_iterate(b: _BlockInfo) -> bool:
+    """A block the master can evaluate repeatedly at t0: an FMU in initialization mode."""
+    return (b.is_fast and callable(getattr(b.block, "enter_initialization", None))
+            and callable(getattr(b.block, "initialization_outputs", None)))
+
+
+def _strong_components(nodes: list[int], succ: dict[int, list[int]]) -> list[list[int]]:
+    """Strongly connected components of the graph ``succ`` on ``nodes`` (Tarjan,
+    iterative), in reverse topological order."""
+    index, low, on, stack, comps = {}, {}, set(), [], []
+    for root in nodes:
+        if root in index:
+            continue
+        work = [(root, 0)]
+        while work:
+            v, i = work.pop()
+            if i == 0:
+                index[v] = low[v] = len(index)
+                stack.append(v)
+                on.add(v)
+            nxt = succ.get(v, [])
+            if i < len(nxt):
+                work.append((v, i + 1))
+                w = nxt[i]
+                if w not in index:
+                    work.append((w, 0))
+                elif w in on:
+                    low[v] = min(low[v], index[w])
+                continue
+            if low[v] == index[v]:
+                comp = []
+                while True:
+                    w = stack.pop()
+                    on.discard(w)
+                    comp.append(w)
+                    if w == v:
+                        break
+                comps.append(comp)
+            if work:
+                u = work[-1][0]
+                low[u] = min(low[u], low[v])
+    return comps
+
+
+def _init_schedule(bl: list[_BlockInfo], conns: list[_Conn]) -> list[_InitStep]:
+    """The start-up order (module docstring, "Initialization"): a block starts once every
+    block feeding it has; in a cycle, a block whose missing inputs its outputs at t0 do
+    not depend on (or that come from Python blocks declaring ``initial_outputs``) starts
+    first; when every remaining block waits for such an input, the FMUs of a loop that
+    no other waiting block feeds are settled together in initialization mode (one FMU
+    alone, or a loop without FMUs, is cut at its first block)."""
+    inc: dict[int, list[_Conn]] = {b.idx: [] for b in bl}
+    for c in conns:
+        if c.src_b != c.dst_b:
+            inc[c.dst_b].append(c)
+    given = {b.idx for b in bl
+             if not b.is_fast and getattr(b.block, "initial_outputs", None) is not None}
+
+    def needed(c):  # the destination's outputs at t0 need this value; nothing stands in
+        return c.dst_port in bl[c.dst_b].init_direct and c.src_b not in given
+
+    done: set[int] = set()
+    remaining = [b.idx for b in bl]
+    steps = []
+    while remaining:
+        pick = next((i for i in remaining if all(c.src_b in done for c in inc[i])), None)
+        if pick is None:
+            pick = next((i for i in remaining
+                         if all(c.src_b in done or not needed(c) for c in inc[i])), None)
+        group, loop = ([pick], False) if pick is not None else _init_loop(bl, inc, remaining, needed)
+        ids = {b for b in group}
+        inner = [c for c in conns if c.src_b in ids and c.dst_b in ids] if loop else None
+        steps.append(_InitStep([bl[i] for i in group], loop, inner))
+        for i in group:
+            remaining.remove(i)
+            done.add(i)
+    return steps
+
+
+def _init_loop(bl, inc, remaining, needed) -> tuple[list[int], bool]:
+    """Every remaining block waits for a needed input from another one: the loop that no
+    other waiting block feeds (the first such, in the order of addition). Returns its
+    FMUs to settle together (True), or the one block to start first (False)."""
+    rem = set(remaining)
+    succ: dict[int, list[int]] = {i: [] for i in remaining}
+    for i in remaining:
+        for c in inc[i]:
+            if c.src_b in rem and needed(c):
+                succ[c.src_b].append(i)
+    comps = _strong_components(remaining, succ)
+    comp_of = {i: k for k, comp in enumerate(comps) for i in comp}
+    fed = {comp_of[j] for i in remaining for j in succ[i] if comp_of[j] != comp_of[i]}
+    sources = [comp for k, comp in enumerate(comps) if k not in fed]
+    comp = sorted(min(sources, key=min))
+    fmus = [i for i in comp if _can_iterate(bl[i])]
+    if len(fmus) >= 2:
+        return fmus, True
+    if fmus:
+        return fmus, False
+    return [next((i for i in comp if bl[i].is_fast), comp[0])], False
+
+
+def _settled(prev: list[float], cur: list[float]) -> bool:
+    """True when no value of ``cur`` differs from ``prev`` by more than INIT_RTOL
+    times max(|value|, 1)."""
+    return all(a == b or abs(a - b) <= INIT_RTOL * max(abs(a), abs(b), 1.0)
+               for a, b in zip(prev, cur))
+
+
+def _init_loop_error(step: _InitStep, what: str, t0: float) -> InitializationLoopError:
+    names = [b.name for b in step.blocks]
+    pairs = [(c.src, c.dst) for c in step.conns]
+    seen = []
+    for p in pairs:  # array connections: one entry per element
+        if p not in seen:
+            seen.append(p)
+    return InitializationLoopError(
+        f"the loop at t = {t0:.9g} s through blocks {', '.join(names)} "
+        f"({', '.join(f'{a} -> {b}' for a, b in seen)}) {what}: the outputs of each of these "
+        f"FMUs at the start time depend on inputs fed by the others (their model "
+        f"descriptions' InitialUnknowns); give the loop a consistent start (start values, "
+        f"a block with initial_outputs in the loop) or break it", names, seen, time=t0)
 
 
 class System:
@@ -920,13 +1101,15 @@ class System:
         self._time_cell = ctypes.c_double.from_buffer(V, 0)
         V[0] = self.t0
         self._python_inputs = {}
-        # blocks whose output slots hold values: FMUs (start values) and Python blocks
-        # with initial_outputs, then every block once started; a connection from any other
-        # block leaves its destination's own start value in place at initialization
+        # blocks whose output slots hold computed values: Python blocks declaring
+        # initial_outputs, then every block once started (or, in a loop at t0, once its
+        # FMU has computed its outputs in initialization mode); a connection from any other
+        # block leaves its destination's own start value in place at initialization (an FMU
+        # output's start attribute is no value of it before the FMU computed it)
         self._valued = set()
         for b in bl:
             blk = b.block
-            if b.is_fast or getattr(blk, "initial_outputs", None) is not None:
+            if not b.is_fast and getattr(blk, "initial_outputs", None) is not None:
                 self._valued.add(b.idx)
             if b.is_fast:
                 for j, x in enumerate(blk.input_start):
@@ -947,61 +1130,93 @@ class System:
         self._ev_pos = 0
         self._apply_events(0)
 
-        # init order: Kahn over all connections, cut cycles (see module docstring)
-        inc: dict[int, list[_Conn]] = {b.idx: [] for b in bl}
-        for c in self._conns:
-            if c.src_b != c.dst_b:
-                inc[c.dst_b].append(c)
-        done: set[int] = set()
-        order = []
-        remaining = [b.idx for b in bl]
-        while remaining:
-            pick = None
-            for i in remaining:
-                if all(c.src_b in done for c in inc[i]):
-                    pick = i
-                    break
-            if pick is None:  # a cycle: prefer a block that does not need the missing inputs
-                for i in remaining:
-                    if all(c.src_b in done or c.dst_port not in bl[i].init_direct for c in inc[i]):
-                        pick = i
-                        break
-            if pick is None:
-                for i in remaining:
-                    if bl[i].is_fast:
-                        pick = i
-                        break
-            if pick is None:
-                pick = remaining[0]
-            remaining.remove(pick)
-            done.add(pick)
-            order.append(bl[pick])
-        self._init_order = order
-        t0 = self.t0
-        for b in order:
-            u = self._gather_slow(b)
-            blk = b.block
-            self._current = b
-            try:
-                y = blk.start(t0, u)
-            except CosimError:
-                raise
-            except Exception as e:
-                raise CosimError(f"block {b.name!r}: start raised {type(e).__name__}: {e}",
-                                 block=b.name, function="start", time=t0) from e
-            y = tuple(y) if y is not None else ()
-            if len(y) != b.n_out:
-                raise CosimError(f"block {b.name!r}: start returned {len(y)} values for "
-                                 f"{b.n_out} output slots {b.outputs}", block=b.name,
-                                 function="start", time=t0)
-            for j, x in enumerate(y):
-                V[b.out_slot + j] = x
-            self._valued.add(b.idx)
+        # start-up order (module docstring, "Initialization")
+        steps = _init_schedule(bl, self._conns)
+        self._init_order = [b for st in steps for b in st.blocks]
+        for st in steps:
+            if st.loop:
+                # exit initialization mode with the settled inputs, all gathered before
+                # the first exit (an FMU's outputs may change when it exits)
+                for b, u in zip(st.blocks, self._settle_loop(st)):
+                    self._start_block(b, u)
+            else:
+                for b in st.blocks:
+                    self._start_block(b, self._gather_slow(b))
         for b in bl:
             if b.pending_slot >= 0:
                 for j in range(b.n_out):
                     V[b.pending_slot + j] = V[b.out_slot + j]
         self._current = None
+
+    def _start_block(self, b: _BlockInfo, u: list[float]) -> None:
+        """Start block ``b`` at t0 with inputs ``u``; publish its outputs."""
+        t0 = self.t0
+        self._current = b
+        try:
+            y = b.block.start(t0, u)
+        except CosimError:
+            raise
+        except Exception as e:
+            raise CosimError(f"block {b.name!r}: start raised {type(e).__name__}: {e}",
+                             block=b.name, function="start", time=t0) from e
+        y = tuple(y) if y is not None else ()
+        if len(y) != b.n_out:
+            raise CosimError(f"block {b.name!r}: start returned {len(y)} values for "
+                             f"{b.n_out} output slots {b.outputs}", block=b.name,
+                             function="start", time=t0)
+        V = self.V
+        for j, x in enumerate(y):
+            V[b.out_slot + j] = x
+        self._valued.add(b.idx)
+
+    def _settle_loop(self, step: _InitStep) -> list[list[float]]:
+        """Iterate the FMUs of a loop at t0 in initialization mode until the values they
+        exchange settle (Jacobi: every round gathers all inputs from the previous round's
+        outputs, so the result does not depend on the order the blocks were added in);
+        returns the settled inputs of each block, with which the caller starts it (exits
+        its initialization mode). Raises :class:`InitializationLoopError` when the values do not settle
+        within ``INIT_MAX_ROUNDS`` rounds or become non-finite."""
+        t0, V = self.t0, self.V
+        members = step.blocks
+        for b in members:
+            self._current = b
+            try:
+                b.block.enter_initialization(t0)
+            except CosimError:
+                raise
+            except Exception as e:
+                raise CosimError(f"block {b.name!r}: enter_initialization raised "
+                                 f"{type(e).__name__}: {e}", block=b.name,
+                                 function="enter_initialization", time=t0) from e
+        prev = None
+        for rnd in range(INIT_MAX_ROUNDS + 1):
+            us = [self._gather_slow(b) for b in members]
+            cur = [V[c.dst_slot] for c in step.conns]
+            bad = next((j for j, x in enumerate(cur) if not math.isfinite(x)), None)
+            if bad is not None:
+                c = step.conns[bad]
+                raise _init_loop_error(step, f"diverges ({c.src} -> {c.dst} is {cur[bad]!r} "
+                                             f"after {rnd} rounds in initialization mode)", t0)
+            if prev is not None and _settled(prev, cur):
+                return us
+            if rnd == INIT_MAX_ROUNDS:
+                j = max(range(len(cur)), key=lambda i: abs(cur[i] - prev[i])
+                        / max(abs(cur[i]), abs(prev[i]), 1.0))
+                c = step.conns[j]
+                raise _init_loop_error(step, f"does not settle in {INIT_MAX_ROUNDS} rounds in "
+                                             f"initialization mode (last change of {c.src} -> "
+                                             f"{c.dst}: {prev[j]!r} -> {cur[j]!r})", t0)
+            for b, u in zip(members, us):
+                self._current = b
+                y = tuple(b.block.initialization_outputs(u))
+                if len(y) != b.n_out:
+                    raise CosimError(f"block {b.name!r}: initialization_outputs returned {len(y)} "
+                                     f"values for {b.n_out} output slots", block=b.name,
+                                     function="initialization_outputs", time=t0)
+                for j, x in enumerate(y):
+                    V[b.out_slot + j] = x
+                self._valued.add(b.idx)
+            prev = cur
 
     def _gather_slow(self, b: _BlockInfo) -> list[float]:
         V = self.V

@@ -29,9 +29,12 @@
 
 Timing semantics (see :mod:`cosim.master`): in the default *sampled* mode the block's
 outputs at tick t are those after its previous step, so a controller reading them and
-driving the FMU's inputs is no algebraic loop. The direct dependencies from
-``<ModelStructure>`` (``dependencies``) order initialization, and, with
-``direct_feedthrough=True``, every tick.
+driving the FMU's inputs is no algebraic loop. The initial dependencies of
+``<ModelStructure>`` (``<InitialUnknowns>``, ``init_feedthrough``) order the start-up,
+the run-time ones (``<Outputs>``, ``dependencies``), with ``direct_feedthrough=True``,
+every tick. For a loop of FMUs at the start time the master calls
+``enter_initialization`` on each, exchanges values with ``initialization_outputs``
+until they settle, then ``start`` (which exits initialization mode).
 """
 from __future__ import annotations
 
@@ -209,7 +212,11 @@ class FmuBlock(Block):
         direct = {i for n in self.outputs for i in deps[n]}
         #: inputs that some selected output depends on directly at the same instant
         self.direct_inputs = tuple(i for i in self.inputs if i in direct)
-        self.init_feedthrough = self.direct_inputs
+        init_deps = self._initial_dependencies(all_inputs, deps)
+        init_direct = {i for d in init_deps.values() for i in d}
+        #: inputs that some selected output depends on during initialization (the master
+        #: starts the blocks feeding them first, or iterates a loop in initialization mode)
+        self.init_feedthrough = tuple(i for i in self.inputs if i in init_direct)
         self.direct_feedthrough = bool(direct_feedthrough)
         self.feedthrough = self.direct_inputs if self.direct_feedthrough else False
 
@@ -252,6 +259,32 @@ class FmuBlock(Block):
         self._t_term = [math.inf]
 
     # ---- descriptions -------------------------------------------------------------------
+    def _initial_dependencies(self, all_inputs, output_deps) -> dict[str, tuple[str, ...]]:
+        """Output port -> input ports its initial value depends on, from
+        ``<ModelStructure><InitialUnknowns>`` (FMI 2) / ``<InitialUnknown>`` (FMI 3): a listed
+        output without ``dependencies`` depends on every input; an output not listed has
+        ``initial="exact"`` (its start value, no input dependency); an output neither listed
+        nor exact (a model description that omits it) falls back to its run-time
+        dependencies ``output_deps``."""
+        listed = {}
+        for unk in self.model_description.initialUnknowns or []:
+            if unk.dependencies is None:
+                listed[unk.variable.name] = tuple(all_inputs)
+            else:
+                listed[unk.variable.name] = tuple(x.name for x in unk.dependencies
+                                                  if x.causality == "input")
+        ports = set(self.inputs)
+        out = {}
+        for n in self.outputs:
+            if n in listed:
+                d = listed[n]
+            elif self.variables[n].initial == "exact":
+                d = ()
+            else:
+                d = output_deps[n]
+            out[n] = tuple(i for i in d if i in ports)
+        return out
+
     def _pick(self, names, causalities, what):
         md = self.model_description
         if names is None:
@@ -446,14 +479,16 @@ class FmuBlock(Block):
         if self._track is not None:
             self._track(self._fmu)
 
-    def start(self, t0: float, u: Sequence[float]) -> Sequence[float]:
-        """Load, instantiate, set start values and inputs ``u``, initialize at t0 [s];
-        return the outputs at t0."""
+    def enter_initialization(self, t0: float) -> None:
+        """Load, instantiate, set start values and enter initialization mode at t0 [s]
+        (the first half of :meth:`start`). Until :meth:`start` ends it, the master may
+        exchange values with :meth:`initialization_outputs` (a loop between FMUs at t0)."""
         if self._fmu is not None or self._proxy is not None:
             raise RuntimeError(f"FmuBlock {self.name!r} was already started")
         self.time = float(t0)
         if self.isolate:
-            return self._start_isolated(t0, u)
+            self._enter_isolated(t0)
+            return
         self._load()
         f = self._fmu
         if self.fmi_version == 2:
@@ -482,6 +517,32 @@ class FmuBlock(Block):
             self._call("fmi3EnterInitializationMode", f.enterInitializationMode, self.tolerance,
                        self.time)
         self._initialized = True
+
+    def initialization_outputs(self, u: Sequence[float]) -> Sequence[float]:
+        """In initialization mode (after :meth:`enter_initialization`): set the inputs
+        ``u`` and return the outputs the FMU computes from them."""
+        if self._proxy is not None:
+            return tuple(self._proxy.call("initialization_outputs", [float(x) for x in u],
+                                          time=self.time))
+        if not self._initialized or self._running:
+            raise RuntimeError(f"FmuBlock {self.name!r} is not in initialization mode")
+        if self.inputs:
+            self._in_vals.set([float(x) for x in u], self.time)
+        return tuple(self._out_vals.get(time=self.time)) if self.outputs else ()
+
+    def start(self, t0: float, u: Sequence[float]) -> Sequence[float]:
+        """Load, instantiate, set start values and inputs ``u``, initialize at t0 [s]
+        (after :meth:`enter_initialization`, if it was called: set ``u`` and exit
+        initialization mode); return the outputs at t0."""
+        in_init = self._initialized and not self._running
+        if not in_init:
+            self.enter_initialization(t0)
+        if self._proxy is not None:
+            y = self._proxy.call("start", float(t0), [float(x) for x in u], dict(self.start_values),
+                                 self._dt, time=float(t0))
+            self._running = True
+            return tuple(y)
+        f = self._fmu
         if self.inputs:
             u = [float(x) for x in u]
             self._in_vals.set(u, self.time)
@@ -502,7 +563,7 @@ class FmuBlock(Block):
             self._me.initialize(self.time)
         return tuple(self._out_vals.get(time=self.time)) if self.outputs else ()
 
-    def _start_isolated(self, t0, u):
+    def _enter_isolated(self, t0):
         from ..isolation import WorkerProxy
 
         unzipdir = self._extract()
@@ -510,10 +571,9 @@ class FmuBlock(Block):
         spec = dict(self._init_kwargs, name=self.name, path=self.path, unzipdir=unzipdir,
                     log_level=log.getEffectiveLevel())
         self._proxy.init(spec)
-        y = self._proxy.call("start", float(t0), [float(x) for x in u], dict(self.start_values),
-                             self._dt, time=float(t0))
-        self._running = True
-        return tuple(y)
+        self._proxy.call("enter_initialization", float(t0), dict(self.start_values),
+                         time=float(t0))
+        self._initialized = True
 
     def _instantiate_error(self, e):
         fn = ("fmi2Instantiate" if self.fmi_version == 2 else
