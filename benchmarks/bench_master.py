@@ -13,7 +13,9 @@ All figures are measured in one run on the same machine (best of several repeats
 * ``extra_block_us``: added cost per step of each trivial Python block (a feedthrough
   pass-through chained to the plant output), from plant + 10 blocks vs plant alone;
 * ``recorder_bytes_per_sample`` and ``recorder_growth``: recorder memory per recorded
-  sample, and the memory ratio of 2N to N samples (2.0 = linear);
+  sample (3 signals and time), and the peak memory that more recorded samples add to a
+  run and the first read of its result, per byte of those samples (1 = the samples are
+  held once and reading them copies nothing; target 1);
 * ``me_plant_us``: the plant as Model Exchange FMU integrated by the block (for scale).
 
 Prints ``name: value unit`` lines and returns the figures as a dict.
@@ -158,15 +160,49 @@ def _interleaved(loops: dict, n: int, rounds: int) -> dict:
     return best
 
 
-def _recorder_bytes(path, n):
+def _recorder_memory(path, n, record):
+    """A run of ``n`` ticks of the plant alone recording ``record`` (None: every signal),
+    then the first reads of its result (one signal, then the structured array): the peak
+    memory traced meanwhile [B] (tracemalloc: Python objects and numpy data), the bytes
+    the recorder holds afterwards, and the number of samples."""
+    import gc
+    import tracemalloc
+
     from cosim.fmu import FmuBlock
     from cosim.master import System
 
     s = System(1.0)
     s.add(FmuBlock("plant", path, inputs=INPUTS, outputs=OUTPUTS))
-    s.record(["plant.V_t", "plant.T", "plant.SOC"])
-    r = s.run(float(n - 1))
-    return r._recorder.nbytes(), len(r)
+    if record is not None:
+        s.record(record)
+    gc.collect()
+    gc.disable()  # no collection of earlier garbage inside the measurement
+    tracemalloc.start()
+    try:
+        r = s.run(float(n - 1))
+        col = r["plant.SOC"]
+        assert col[-1] == col[-1]  # read
+        assert len(r.signals) == n
+        peak = tracemalloc.get_traced_memory()[1]
+    finally:
+        tracemalloc.stop()
+        gc.enable()
+    return peak, r._recorder.nbytes(), len(r)
+
+
+def _recorder_figures(path, n=20000):
+    """``recorder_bytes_per_sample`` (a selection of 3 signals) and ``recorder_growth``:
+    the peak memory that n more recorded ticks add to a run and the first read of its
+    result, per byte of the samples they add (1: one copy, never more; the old chunked
+    recorder, which concatenated on the first read, gave 2). The worse of every signal
+    recorded and a selection (whose fixed row buffer cancels out)."""
+    growth = []
+    for record in (None, ["plant.V_t", "plant.T", "plant.SOC"]):
+        _recorder_memory(path, 1000, record)  # warm up: the tick loop's code is compiled
+        p1, b1, _ = _recorder_memory(path, n, record)
+        p2, b2, n2 = _recorder_memory(path, 2 * n, record)
+        growth.append((p2 - p1) / (b2 - b1))
+    return b2 / n2, max(growth)
 
 
 def run(print_fn=print, n_steps: int = 40000, rounds: int = 7) -> dict:
@@ -192,8 +228,7 @@ def run(print_fn=print, n_steps: int = 40000, rounds: int = 7) -> dict:
             loops[k].close()
     fmpy_s, raw_s, master_s = best["fmpy"], best["raw"], best["master"]
     master_norec_s, base_s, extra_s = best["norec"], best["base"], best["extra"]
-    b1, n1 = _recorder_bytes(path, 20000)
-    b2, n2 = _recorder_bytes(path, 40000)
+    per_sample, growth = _recorder_figures(path)
     out = {
         "fmpy_loop_us": fmpy_s * 1e6,
         "ctypes_floor_us": raw_s * 1e6,
@@ -202,8 +237,8 @@ def run(print_fn=print, n_steps: int = 40000, rounds: int = 7) -> dict:
         "master_vs_fmpy_ratio": master_s / fmpy_s,
         "master_vs_ctypes_ratio": master_s / raw_s,
         "extra_block_us": (extra_s - base_s) / 10 * 1e6,
-        "recorder_bytes_per_sample": b2 / n2,
-        "recorder_growth": b2 / b1,
+        "recorder_bytes_per_sample": per_sample,
+        "recorder_growth": growth,
         "me_plant_us": me_s * 1e6,
     }
     units = {"fmpy_loop_us": "us", "ctypes_floor_us": "us", "master_plant_us": "us",

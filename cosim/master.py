@@ -131,8 +131,9 @@ Non-finite signals. A NaN or an infinity in any signal stops the run with
 :class:`NonFiniteError` naming the block, the port (output, or an input set by an
 event or a connection mapping) and the time of the first tick where it appears; the
 result holds the rows up to and including that tick. The check costs nothing per tick:
-the recorder's row chunk is scanned with numpy after each chunk of ticks (so the run may
-have gone on some ticks before it stops; those rows are dropped). When a later error
+the rows recorded are scanned with numpy after each chunk of ticks (at most
+``Recorder.chunk_rows`` rows, 4096; so the run may have gone on some ticks before it
+stops; those rows are dropped). When a later error
 (an FMU rejecting the NaN input, a Python block raising on it) comes first, the NaN is
 still reported as the cause if it appeared at an earlier tick; at the same tick the
 original error is kept and the NaN is added to its message. Only recorded ticks are
@@ -145,7 +146,8 @@ Speed. The tick loop is generated Python source (:mod:`cosim.tickloop`; this mod
 describes the tick as a ``TickSpec`` in ``System._codegen``): all signal values live in
 one ctypes double array, per-block index lists are unrolled into the code, FMUs are
 called through bound ctypes functions on that array, the recorder copies the array into
-a preallocated numpy chunk. The compiled code is cached on the wiring, so a further run,
+one numpy array preallocated for the run (:class:`~cosim.recorder.Recorder`: sized from
+the ticks the run can record, trimmed at its end, read as views). The compiled code is cached on the wiring, so a further run,
 or another system wired the same way, only binds it to its objects. The master
 allocates nothing per tick besides the floats Python creates anyway (Python blocks
 return their own tuples).
@@ -1380,9 +1382,9 @@ class System:
         self._phase = ("advance", k, rec.rows)
         advance_short(k)
         self._pending_advance = False
-        if rec.rows >= rec.chunk_rows:
-            rec.flush()
-            self._scan_r = 0
+        if rec.room() <= 0:
+            rec.make_room()
+            self._scan_r = min(self._scan_r, rec.rows)
         # the final tick at t_end: k as a float puts t = t0 + k*h on t_end
         kf = (t_end - self.t0) / self.h
         self._phase = ("final", k + 1, rec.rows)
@@ -1434,6 +1436,7 @@ class System:
         if first:
             rec.bind(self.signal_names[: self._n_main], self._n_main, self.h)
             rec.kinds = self._slot_kinds
+        rec.begin(self._rows_bound(K, off_grid))
         try:
             if first:
                 self._started = True
@@ -1486,20 +1489,21 @@ class System:
         return res
 
     def _take_recorder(self) -> Recorder:
-        """Hand the recorded samples of this run to the result; keep recording afresh."""
-        rec = self.recorder
-        rec.flush()
-        new = Recorder(rec.signals, rec.every, None, rec.chunk_rows)
-        new._names, new._cols, new.raw = rec._names, rec._cols, rec.raw
-        old = Recorder(rec.signals, rec.every, None, rec.chunk_rows)
-        old._names, old._cols, old._blocks = rec._names, rec._cols, rec._blocks
-        new.kinds = old.kinds = getattr(rec, "kinds", {})
-        self.recorder = new
-        return old
+        """Hand the recorded samples of this run to the result (trimmed to the rows
+        recorded); the system's recorder starts the next run with a new record."""
+        return self.recorder.detach()
+
+    def _rows_bound(self, K: int, off_grid: bool) -> int:
+        """Most rows a run from tick ``self._k`` to ``K`` records: the ticks in [k, K)
+        on the decimation grid, the final tick K, and the tick at an off-grid stop time
+        (a stop condition ends it earlier: its tick off the grid replaces later rows)."""
+        dec = self.recorder.every
+        n_loop = max(0, (K - 1) // dec - (self._k - 1) // dec)
+        return n_loop + 1 + (1 if off_grid else 0)
 
     def _drive(self, K: int, stops, prog) -> StopInfo | None:
         rec = self.recorder
-        cap = rec.chunk_rows
+        scan_rows = rec.chunk_rows
         dec = rec.every
         tick = self._tick
         loop, final, advance = tick.loop, tick.final, tick.advance
@@ -1514,22 +1518,26 @@ class System:
         k = self._k
         while k < K:
             # a chunk of full ticks: up to the next event, bounded so that the recorder's
-            # row buffer cannot overflow inside it ([k, k + free*dec) holds `free` rows)
+            # rows cannot overflow inside it ([k, k + free*dec) holds `free` rows) and
+            # that the non-finite scan sees at most scan_rows new rows
             self._apply_events(k)
             kb = K
             ne = self._next_event_tick()
             if ne is not None and ne < kb:
                 kb = ne
-            free = cap - rec.rows
-            if free <= 0:
-                rec.flush()
-                self._scan_r = 0
-                free = cap
+            if rec.room() <= 0:
+                rec.make_room()
+                self._scan_r = min(self._scan_r, rec.rows)
+            free = min(rec.room(), scan_rows)
             kb = min(kb, k + min(free * dec, 65536))
             self._phase = ("loop", k, rec.rows)
             ks, j, r = loop(k, kb, rec.rows)
             rec.rows = r
-            if ks >= 0 and ks % dec != 0:
+            if ks >= 0 and ks % dec != 0:  # the stop tick is recorded off the grid
+                if rec.room() <= 0:
+                    self._scan()  # before a selection's row buffer moves on
+                    rec.make_room()
+                    self._scan_r = min(self._scan_r, rec.rows)
                 rec.append_row(Vn)
             self._scan()
             if ks >= 0:
@@ -1544,9 +1552,9 @@ class System:
         # final tick K: steps 1-5 only
         if k == K:
             self._apply_events(K)
-            if rec.rows >= cap:
-                rec.flush()
-                self._scan_r = 0
+            if rec.room() <= 0:
+                rec.make_room()
+                self._scan_r = min(self._scan_r, rec.rows)
             self._phase = ("final", K, rec.rows)
             ks, j, r = final(K, rec.rows)
             rec.rows = r

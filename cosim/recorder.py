@@ -1,10 +1,10 @@
 """Observers of a co-simulation run: the result recorder, a progress bar, CSV output.
 
 The master keeps every signal of the system in one flat vector of doubles (slot 0 is
-time). A :class:`Recorder` copies that vector once per recorded tick into a preallocated
-numpy chunk (one row copy, no Python object per sample) and, when a chunk is full,
-keeps only the selected columns in a compact numpy block; memory grows linearly with
-the number of recorded samples times the number of selected signals.
+time). A :class:`Recorder` copies that vector once per recorded tick (one row copy, no
+Python object per sample) into one array per run, preallocated from the number of
+ticks the run can record; the result's signals are views of it, so the memory is the
+recorded samples times the recorded signals, once, also after reading them.
 
 :class:`Observer` is the protocol for anything else that wants to see finished steps
 (called every ``every`` ticks with the time and a read-only view of the signals).
@@ -16,7 +16,6 @@ first column ``time``, comma separated, one row per recorded sample.
 """
 from __future__ import annotations
 
-import math
 import sys
 import time as _time
 from typing import Iterable, Mapping, Sequence
@@ -72,14 +71,54 @@ class Observer:
         """After the last tick (or an error)."""
 
 
+#: a run whose record fits in this many bytes gets it preallocated whole; a longer one
+#: reserves this much and grows (see :class:`Recorder`)
+RESERVE_BYTES = 64 * 2**20
+#: growth factor of the record beyond its reserve
+GROWTH = 1.5
+
+
 class Recorder:
-    """Records chosen signals every ``every`` ticks into numpy storage.
+    """Records chosen signals every ``every`` ticks into one numpy array per run.
 
     ``signals``: names ("plant.SOC", "ctrl.I", ...) or None for all signals; ``every``:
     decimation in ticks (1 = every base step); ``interval``: alternatively the recording
     interval in seconds (a multiple of the base step). The first tick of a run and the
     last one (end time or the tick a stop condition fired) are always recorded.
-    ``chunk_rows`` is the size of the preallocated row buffer.
+    ``chunk_rows``: rows between two scans of the master's non-finite check, and the
+    size of the row buffer of a selection (below).
+
+    Storage. The master knows before a run how many rows it can record (ticks, step,
+    decimation) and calls :meth:`begin` with that bound; the record is one C-ordered
+    float64 array of ``(rows, len(names))``, so that :meth:`array`, :meth:`structured`
+    and a column of the result are views of it, and reading the result never copies
+    it. How it gets there:
+
+    * every signal recorded (the default: the recorded columns are the master's signal
+      vector in slot order): the tick loop writes each row straight into the record
+      (``raw`` *is* the record), one row copy per recorded tick and no other buffer;
+    * a selection: the tick loop copies the whole signal vector into a fixed row buffer
+      of ``chunk_rows`` rows (one row copy per tick, as fast as the above), and every
+      full buffer moves the selected columns into the record (``np.take``, no temporary);
+      its fixed size does not grow with the run;
+    * a run whose bound fits in ``RESERVE_BYTES`` (64 MiB: 200k rows of 40 signals) gets
+      its record allocated whole at the start (``np.empty``: the operating system
+      commits the pages as rows are written, so a stop that fires early costs only the
+      rows written); a longer one (a year at 1 s steps with t_end far beyond a stop
+      condition) reserves ``RESERVE_BYTES`` and grows by ``GROWTH`` (1.5) when full, with
+      ``ndarray.resize`` (``realloc``: glibc on Linux moves a block that large with
+      ``mremap``, so growing copies no data and never holds two copies; the new tail is
+      zero-filled, at most half the rows recorded so far; a platform whose ``realloc``
+      copies pays one copy per growth, 3x the record in total). A memory map of a
+      temporary file was the alternative: it would put study results on disk, and the
+      freed file would have to outlive every view of the result;
+    * at the end of the run (also on a stop or an error) :meth:`detach` trims the record
+      to the rows recorded with ``ndarray.resize`` (``realloc`` shrinking in place: the
+      tail is released, nothing is copied) and hands it to the result.
+
+    The record never holds views while it can still be resized (the master's scans use
+    temporaries), so the resize is safe; the tick loop holds the array object itself,
+    which a resize keeps.
     """
 
     def __init__(self, signals: Iterable[str] | None = None, every: int = 1,
@@ -94,17 +133,23 @@ class Recorder:
         self.chunk_rows = int(chunk_rows)
         self._names: list[str] = []
         self._cols: np.ndarray | None = None
-        self._blocks: list[np.ndarray] = []
+        self._width = 0
+        #: True when every signal is recorded in slot order: ``raw`` is the record
+        self.direct = False
+        self._data: np.ndarray | None = None  # the record (capacity rows)
+        self._n = 0  # rows of the record filled (a selection: moved from ``raw``)
+        self._max_rows = 0  # rows this run can record (begin)
+        #: the rows the tick loop writes whole signal vectors into (the record itself,
+        #: or a selection's row buffer); ``rows``: rows filled in it
         self.raw: np.ndarray | None = None
-        self.rows = 0  # rows filled in ``raw``
-        self._last_time = -math.inf
+        self.rows = 0
         #: signal name -> "integer"/"boolean" (others are real); set by the master
         self.kinds: dict[str, str] = {}
 
     # ---- used by the master ------------------------------------------------------------
     def bind(self, all_names: Sequence[str], width: int, step: float) -> None:
-        """Select columns among ``all_names`` (slot order, slot 0 = "time") and allocate
-        the row buffer of ``width`` doubles per row."""
+        """Select columns among ``all_names`` (slot order, slot 0 = "time"); rows of the
+        signal vector are ``width`` doubles."""
         index = {n: i for i, n in enumerate(all_names)}
         if self.interval is not None:
             r = self.interval / step
@@ -124,23 +169,80 @@ class Recorder:
                 raise ValueError("Recorder: a signal is listed twice")
         self._names = ["time"] + names
         self._cols = np.array([index[n] for n in self._names], dtype=np.intp)
-        if self.raw is None or self.raw.shape[1] != width:
-            self.raw = np.empty((self.chunk_rows, width))
-            self.rows = 0
+        self._width = int(width)
+        self.direct = (len(self._cols) == self._width
+                       and bool((self._cols == np.arange(self._width)).all()))
 
-    def flush(self, rows: int | None = None) -> None:
-        """Move the first ``rows`` rows of the row buffer into compact storage."""
-        n = self.rows if rows is None else rows
-        if n:
-            self._blocks.append(self.raw[:n].take(self._cols, axis=1))
+    def begin(self, max_rows: int) -> None:
+        """A new record for a run that records at most ``max_rows`` rows (more are
+        taken too, growing the record)."""
+        ncols = len(self._names)
+        self._max_rows = max(1, int(max_rows))
+        reserve = max(self.chunk_rows, RESERVE_BYTES // (8 * ncols))
+        self._data = np.empty((min(self._max_rows, reserve), ncols))
+        self._n = 0
         self.rows = 0
+        if self.direct:
+            self.raw = self._data
+        else:
+            n_buf = min(self.chunk_rows, self._max_rows)
+            if self.raw is None or self.raw.shape[1] != self._width or len(self.raw) < n_buf:
+                self.raw = np.empty((n_buf, self._width))
+
+    def room(self) -> int:
+        """Rows the tick loop can still write into ``raw``."""
+        return len(self.raw) - self.rows
+
+    def make_room(self) -> None:
+        """``raw`` is full: grow the record (every signal recorded), or move the row
+        buffer into it (a selection; ``rows`` is 0 afterwards)."""
+        if self.direct:
+            self._grow(self.rows + 1)
+        else:
+            self.flush()
+
+    def flush(self) -> None:
+        """Move the rows of a selection's row buffer into the record (nothing to do when
+        the tick loop writes the record itself)."""
+        if self.direct or not self.rows or self._data is None:
+            return
+        n = self.rows
+        if self._n + n > len(self._data):
+            self._grow(self._n + n)
+        np.take(self.raw[:n], self._cols, axis=1, out=self._data[self._n:self._n + n])
+        self._n += n
+        self.rows = 0
+
+    def _grow(self, min_rows: int) -> None:
+        """Grow the record to at least ``min_rows`` rows, by GROWTH, up to the run's bound."""
+        target = int(len(self._data) * GROWTH) + 1
+        if min_rows <= self._max_rows:
+            target = min(target, self._max_rows)
+        self._data.resize((max(min_rows, target), self._data.shape[1]), refcheck=False)
 
     def append_row(self, values) -> None:
         """Record one row from the signal vector ``values`` (slow path, e.g. final rows)."""
-        if self.rows == self.chunk_rows:
-            self.flush()
+        if self.room() <= 0:
+            self.make_room()
         self.raw[self.rows, :] = values
         self.rows += 1
+
+    def detach(self) -> Recorder:
+        """End the run: trim the record to the rows recorded and hand it over, as a
+        Recorder of the same signals holding only it (for the result); this one starts
+        the next run (:meth:`begin`) with a new record."""
+        self.flush()
+        n = self.n_samples
+        data = self._data if self._data is not None else np.empty((0, len(self._names)))
+        if len(data) != n:
+            data.resize((n, data.shape[1]), refcheck=False)
+        out = Recorder(self.signals, self.every, None, self.chunk_rows)
+        out._names, out._cols, out._width, out.kinds = self._names, self._cols, self._width, self.kinds
+        out._data, out._n = data, n
+        self._data, self._n = None, 0
+        if self.direct:
+            self.raw, self.rows = None, 0
+        return out
 
     # ---- results -------------------------------------------------------------------------
     @property
@@ -149,21 +251,20 @@ class Recorder:
 
     @property
     def n_samples(self) -> int:
-        return sum(len(b) for b in self._blocks) + self.rows
+        return self.rows if self.direct else self._n + self.rows
 
     def nbytes(self) -> int:
-        """Bytes held for recorded samples (compact storage; the fixed row buffer excluded)."""
-        return sum(b.nbytes for b in self._blocks)
+        """Bytes held for recorded samples: the record (a selection's fixed row buffer
+        excluded); after the run exactly the samples."""
+        return 0 if self._data is None else self._data.nbytes
 
     def array(self) -> np.ndarray:
-        """The recorded samples as a 2-D float array (columns in ``names`` order)."""
-        if self.rows:
-            self.flush()
-        if not self._blocks:
+        """The recorded samples as a 2-D float array (columns in ``names`` order): a
+        view of the record."""
+        if self._data is None:
             return np.empty((0, len(self._names)))
-        if len(self._blocks) > 1:
-            self._blocks = [np.concatenate(self._blocks, axis=0)]
-        return self._blocks[0]
+        self.flush()
+        return self._data[: self.n_samples]
 
     _TYPED = {"integer": np.int64, "boolean": np.bool_}
 
@@ -183,8 +284,6 @@ class Recorder:
                 out[n] = a[:, j]
             return out
         dt = np.dtype([(n, np.float64) for n in self._names])
-        if not a.flags.c_contiguous:  # pragma: no cover - flush/concatenate give C order
-            a = self._blocks[0] = np.ascontiguousarray(a)
         return a.view(dt).reshape(len(a))
 
 

@@ -16,7 +16,8 @@ namespace, a dict ``name -> object`` that must define every name the spec uses:
 
 * ``V`` - the signal vector (ctypes double array; ``V[0]`` is the time t [s]),
   ``Vn`` - a numpy view of its recorded part, ``t0`` [s] and ``h`` [s] - the time grid,
-  ``rows`` - the recorder's preallocated row chunk (numpy, one row per recorded tick),
+  ``rows`` - the recorder's preallocated rows (numpy, one whole signal vector ``Vn`` per
+  recorded tick: the run's record itself, or a selection's row buffer),
   ``view`` - the signal view given to observers and callable stop conditions;
 * per Python block with index i: ``step_i`` (its bound ``step``), ``u_i`` (its input
   list, filled in place; ``()`` without inputs) and ``dt_i`` (its period [s]);
