@@ -147,8 +147,9 @@ describes the tick as a ``TickSpec`` in ``System._codegen``): all signal values 
 one ctypes double array, per-block index lists are unrolled into the code, FMUs are
 called through bound ctypes functions on that array, the recorder copies the array into
 one numpy array preallocated for the run (:class:`~cosim.recorder.Recorder`: sized from
-the ticks the run can record, trimmed at its end, read as views). The compiled code is cached on the wiring, so a further run,
-or another system wired the same way, only binds it to its objects. The master
+the ticks the run can record, trimmed at its end, read as views). The compiled code is
+cached on the wiring, so a further run, or another system wired the same way, only
+binds it to its objects. The master
 allocates nothing per tick besides the floats Python creates anyway (Python blocks
 return their own tuples).
 """
@@ -429,7 +430,7 @@ class _InitStep:
 
     blocks: list
     loop: bool = False
-    conns: list = None
+    conns: list | None = None
 
 
 def _can_iterate(b: _BlockInfo) -> bool:
@@ -501,8 +502,11 @@ def _init_schedule(bl: list[_BlockInfo], conns: list[_Conn]) -> list[_InitStep]:
         if pick is None:
             pick = next((i for i in remaining
                          if all(c.src_b in done or not needed(c) for c in inc[i])), None)
-        group, loop = ([pick], False) if pick is not None else _init_loop(bl, inc, remaining, needed)
-        ids = {b for b in group}
+        if pick is not None:
+            group, loop = [pick], False
+        else:
+            group, loop = _init_loop(bl, inc, remaining, needed)
+        ids = set(group)
         inner = [c for c in conns if c.src_b in ids and c.dst_b in ids] if loop else None
         steps.append(_InitStep([bl[i] for i in group], loop, inner))
         for i in group:
@@ -1176,8 +1180,8 @@ class System:
         exchange settle (Jacobi: every round gathers all inputs from the previous round's
         outputs, so the result does not depend on the order the blocks were added in);
         returns the settled inputs of each block, with which the caller starts it (exits
-        its initialization mode). Raises :class:`InitializationLoopError` when the values do not settle
-        within ``INIT_MAX_ROUNDS`` rounds or become non-finite."""
+        its initialization mode). Raises :class:`InitializationLoopError` when the values
+        do not settle within ``INIT_MAX_ROUNDS`` rounds or become non-finite."""
         t0, V = self.t0, self.V
         members = step.blocks
         for b in members:

@@ -237,7 +237,8 @@ class Recorder:
         if len(data) != n:
             data.resize((n, data.shape[1]), refcheck=False)
         out = Recorder(self.signals, self.every, None, self.chunk_rows)
-        out._names, out._cols, out._width, out.kinds = self._names, self._cols, self._width, self.kinds
+        out._names, out._cols, out._width = self._names, self._cols, self._width
+        out.kinds = self.kinds
         out._data, out._n = data, n
         self._data, self._n = None, 0
         if self.direct:

@@ -1,8 +1,18 @@
-"""One copy of the recorded samples (issue 15): ``Result.signals`` and ``result[name]``
-are views of the recorder's 2-D array, so reading them does not grow memory."""
-import numpy as np
+"""One copy of the recorded samples: ``Result.signals`` and ``result[name]`` are views
+of the recorder's one array per run, so reading them does not grow memory; the array
+is preallocated from the ticks a run can record, grows in place beyond its reserve and
+is trimmed to the rows recorded (cosim.recorder.Recorder)."""
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
 
-from cosim.blocks import Signal
+import numpy as np
+import pytest
+
+from cosim import recorder as recorder_module
+from cosim.blocks import Block, Gain, Signal
 from cosim.master import System
 
 
@@ -42,17 +52,6 @@ def test_csv_of_a_view_round_trips(tmp_path):
 
 
 # ---- one preallocated record: never a second copy ------------------------------------------
-import json
-import os
-import subprocess
-import sys
-from pathlib import Path
-
-import pytest
-
-from cosim import recorder as recorder_module
-from cosim.blocks import Block, Gain
-
 ROOT = Path(__file__).resolve().parents[1]
 
 _CHILD = r"""
@@ -85,7 +84,8 @@ print(json.dumps({"rows": len(r), "cols": len(r.names), "nbytes": r._recorder.nb
 
 
 def _child(battery_fmu, t_end, stop_at=0.0):
-    env = dict(os.environ, PYTHONPATH=os.pathsep.join([str(ROOT), os.environ.get("PYTHONPATH", "")]))
+    path = os.pathsep.join([str(ROOT), os.environ.get("PYTHONPATH", "")])
+    env = dict(os.environ, PYTHONPATH=path)
     out = subprocess.run([sys.executable, "-c", _CHILD, battery_fmu, repr(t_end), repr(stop_at)],
                          capture_output=True, text=True, env=env, timeout=600, check=True)
     return json.loads(out.stdout.strip().splitlines()[-1])
