@@ -31,7 +31,10 @@ One tick k, in this order:
    the feedthrough outputs at t_k and the inputs at t_k; stop conditions are evaluated
    on these values (a stop ends the run at t_k, before step 6, so no block has stepped
    past the stop);
-6. state blocks due at k step from t_k to t_k + dt, in the order they were added.
+6. state blocks due at k step from t_k to t_k + dt, in the order they were added,
+   except within a loop of FMU state blocks: there the FMUs without continuous states
+   (sampled controllers) step before those with states, so that the order of addition
+   does not change the result of a plant FMU <-> controller FMU loop.
    Gauss-Seidel (default): a state block that comes after the state block feeding it,
    with the same period, is stepped with that block's new output (at t_k + dt);
    Jacobi (``method="jacobi"``): every state block is stepped with the inputs of
@@ -93,9 +96,9 @@ start values, initialization mode, inputs ``u``, exit), in this order:
 The closed loop "plant FMU <-> controller FMU" (both sampled) is therefore one settled
 loop: the plant is initialized with its own coolant start value, not with the
 controller's output slot, whatever the order of addition. The ticks after t0 still
-follow step 6 above: with Gauss-Seidel and two state blocks in a loop the later block
-sees the earlier one's new outputs, so the order of addition matters there (Jacobi, or
-a controller FMU with ``direct_feedthrough=True``, does not depend on it).
+follow step 6 above: with Gauss-Seidel the controller FMU (no continuous states) steps
+first and the plant integrates with its new command, in either order of addition (two
+FMUs with states in a loop step in the order of addition; Jacobi does not depend on it).
 
 Stop time. ``run(t_end)`` with ``t_end`` off the grid runs the ticks up to the last
 one before it and then one shortened step of every block to ``t_end`` (all blocks at
@@ -477,6 +480,36 @@ def _strong_components(nodes: list[int], succ: dict[int, list[int]]) -> list[lis
     return comps
 
 
+def _is_sampled_fmu(b: _BlockInfo) -> bool:
+    """An FMU state block without continuous states (a sampled controller, a discrete
+    block): its outputs after a step are what it computed from the inputs it was given."""
+    return (b.is_fast and not b.is_feedthrough
+            and getattr(b.block, "n_states", None) == 0 and hasattr(b.block, "model_description"))
+
+
+def _step_order(order: list[_BlockInfo], conns: list[_Conn]) -> list[_BlockInfo]:
+    """Step-6 order: the order of addition, except that within a loop of FMU state blocks
+    (a strongly connected component of their connections) the FMUs without continuous
+    states step first (module docstring, step 6): a plant FMU then integrates over
+    [t, t + h) with the command a controller FMU computed from the measurement at t,
+    whatever the order the two were added in."""
+    pos = {b.idx: i for i, b in enumerate(order)}
+    fmus = [b.idx for b in order if b.is_fast and not b.is_feedthrough]
+    succ: dict[int, list[int]] = {i: [] for i in fmus}
+    for c in conns:
+        if c.src_b in succ and c.dst_b in succ and c.dst_b not in succ[c.src_b]:
+            succ[c.src_b].append(c.dst_b)
+    key = {b.idx: (pos[b.idx], 1, pos[b.idx]) for b in order}
+    by_idx = {b.idx: b for b in order}
+    for comp in _strong_components(fmus, succ):
+        if len(comp) < 2:
+            continue
+        first = min(pos[i] for i in comp)
+        for i in comp:
+            key[i] = (first, 0 if _is_sampled_fmu(by_idx[i]) else 1, pos[i])
+    return sorted(order, key=lambda b: key[b.idx])
+
+
 def _init_schedule(bl: list[_BlockInfo], conns: list[_Conn]) -> list[_InitStep]:
     """The start-up order (module docstring, "Initialization"): a block starts once every
     block feeding it has; in a cycle, a block whose missing inputs its outputs at t0 do
@@ -815,7 +848,7 @@ class System:
                 (hard if c.dst_port in db.direct else soft)[c.src_b].append(c)
         self._check_loops(ft, hard)
         self._feedthrough_order, self._cut = self._toposort(ft, hard, soft)
-        self._step6_order = [b for b in bl if not b.is_feedthrough or b.is_fast]
+        self._step6_order = _step_order([b for b in bl if not b.is_feedthrough or b.is_fast], conns)
         # GS look-ahead: state source earlier in phase B with the same period
         self._lookahead = set()
         if self.method == "gauss-seidel":

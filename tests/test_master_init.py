@@ -58,14 +58,16 @@ def _plant_and_controller(battery_fmu, controller_fmu, order, method, ctrl_direc
     return s.run(t_end), seen.seen
 
 
-@pytest.mark.parametrize("method, ctrl_direct", [("jacobi", False), ("gauss-seidel", True)],
-                         ids=["jacobi-sampled", "gauss-seidel-direct"])
+@pytest.mark.parametrize("method, ctrl_direct",
+                         [("gauss-seidel", False), ("jacobi", False), ("gauss-seidel", True)],
+                         ids=["gauss-seidel-sampled", "jacobi-sampled", "gauss-seidel-direct"])
 def test_plant_and_controller_fmus_start_in_either_order(battery_fmu, controller_fmu, method,
                                                          ctrl_direct):
     """Before, the plant added first was initialized with the controller's empty output
     slot (T_inf = 0 K: the plant refused it). Now the loop is settled in initialization
-    mode and every recorded signal is the same in both orders, to the last bit (the
-    schedule of these two configurations does not depend on the order either)."""
+    mode and every recorded signal is the same in both orders, to the last bit: the
+    issue's system as written (both FMUs sampled, Gauss-Seidel, the default) steps the
+    controller FMU (no continuous states) before the plant in either order (step 6)."""
     runs = {order: _plant_and_controller(battery_fmu, controller_fmu, order, method, ctrl_direct,
                                          900.0)
             for order in (("plant", "ctrl"), ("ctrl", "plant"))}
@@ -81,16 +83,25 @@ def test_plant_and_controller_fmus_start_in_either_order(battery_fmu, controller
     assert a["plant.I"][0] < 0.0 and a["plant.SOC"][-1] > a["plant.SOC"][0] + 0.2
 
 
-def test_gauss_seidel_state_blocks_start_the_same_in_either_order(battery_fmu, controller_fmu):
-    """The issue's system as written (both FMUs sampled, Gauss-Seidel): the start-up does
-    not depend on the order (the row at t0 is the same); the ticks after it do, by the
-    definition of Gauss-Seidel (the later block sees the earlier one's new outputs)."""
-    a, _ = _plant_and_controller(battery_fmu, controller_fmu, ("plant", "ctrl"), "gauss-seidel",
-                                 False, 3.0)
-    b, _ = _plant_and_controller(battery_fmu, controller_fmu, ("ctrl", "plant"), "gauss-seidel",
-                                 False, 3.0)
-    for n in a.names:
-        assert a[n][0] == b[n][0], n
+def test_gauss_seidel_steps_the_controller_fmu_first_in_either_order(battery_fmu, controller_fmu):
+    """The issue's system as written (both FMUs sampled, Gauss-Seidel): step 6 steps the
+    controller FMU (no continuous states) before the plant, with a look-ahead on its
+    commands, so the plant integrates with the command computed from the measurement at
+    t, whatever the order of addition; the row at t0 is the same in both orders."""
+    rows = []
+    for order in (("plant", "ctrl"), ("ctrl", "plant")):
+        s = System(1.0)
+        for name in order:
+            s.add(FmuBlock(name, {"plant": battery_fmu, "ctrl": controller_fmu}[name]))
+        for x, y in [("plant.V_t", "ctrl.V_t"), ("plant.T", "ctrl.T"), ("ctrl.I_cmd", "plant.I"),
+                     ("ctrl.T_inf_cmd", "plant.T_inf")]:
+            s.connect(x, y)
+        text = s.schedule()
+        assert "state blocks (in order): ctrl[p=1], plant[p=1]" in text, text
+        assert "Gauss-Seidel look-ahead: ctrl.I_cmd -> plant.I" in text, text
+        r = s.run(3.0)
+        rows.append({n: r[n][0] for n in r.names})
+    assert rows[0] == rows[1]
 
 
 # ---- two tiny C FMUs y = a*u + b in a loop at t0 ----------------------------------------------
