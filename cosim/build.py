@@ -24,6 +24,7 @@ import zipfile
 from dataclasses import dataclass, field
 from pathlib import Path
 from types import SimpleNamespace
+from typing import Callable
 from xml.etree import ElementTree as ET
 
 from . import __version__
@@ -93,10 +94,22 @@ class Variable:
     state: bool = False
     derivative_of: str | None = None
     depends: list[str] = field(default_factory=list)
+    #: name of the model's dimension of an array variable (None: a scalar)
+    size: str | None = None
+    #: number of elements (1 for a scalar), resolved from the build's dimensions
+    n: int = 1
 
     @property
     def c_name(self) -> str:
         return re.sub(r"\W+", "_", self.name).strip("_")
+
+    def element_name(self, j: int) -> str:
+        """Name of element j (0-based) in FMI structured naming, 1-based: 'SOC[3]',
+        'der(SOC[3])'; the name itself for a scalar."""
+        if self.size is None:
+            return self.name
+        m = re.fullmatch(r"der\((.+)\)", self.name)
+        return f"der({m.group(1)}[{j + 1}])" if m else f"{self.name}[{j + 1}]"
 
 
 @dataclass
@@ -109,6 +122,20 @@ class Model:
     tables: dict[str, list[float]]
     default_experiment: dict
     input_files: list[Path]
+    #: files copied into the FMU's sources next to the C sources but not compiled
+    #: (relative to the model's folder, e.g. a header shared with another model)
+    headers: list[str] = field(default_factory=list)
+    #: dimension name -> size of the array variables (given at build time)
+    dimensions: dict[str, int] = field(default_factory=dict)
+    #: extra ``#define NAME value`` lines of model_config.h
+    defines: dict[str, int | float] = field(default_factory=dict)
+    #: element dependencies between arrays (see :func:`element_dependencies`):
+    #: ``relate(selector, from_dimension, index, to_dimension) -> indices``
+    relate: Callable[[str | None, str, int, str], list[int]] | None = None
+    #: the model integrates its states itself (``model_integrate``, see
+    #: models/fmi/model_api.h) with this many carried step sizes
+    own_integration: bool = False
+    step_slots: int = 1
 
     def var(self, name: str) -> Variable:
         for v in self.variables:
@@ -126,6 +153,42 @@ class Model:
                 return v
         raise BuildError(f"{self.directory / 'model.toml'}: state {state.name!r} has no derivative variable")
 
+    @property
+    def has_arrays(self) -> bool:
+        return any(v.size is not None for v in self.variables)
+
+    @property
+    def n_slots(self) -> int:
+        """Length of the value array v[] (slot 0 is time)."""
+        return max(v.vr + v.n for v in self.variables)
+
+    def dependency(self, entry: str) -> tuple[Variable, str | None]:
+        """A ``depends`` entry 'name' or 'name[selector]' as (variable, selector)."""
+        m = re.fullmatch(r"(.+?)(?:\[(\w+)\])?", entry)
+        return self.var(m.group(1)), m.group(2)
+
+    def element_dependencies(self, v: Variable, j: int) -> list[tuple[Variable, int]]:
+        """(variable, element) pairs that element j of ``v`` depends on. An array
+        dependency of an array of the same dimension is the same element; of a scalar,
+        every element; otherwise (another dimension, or a selector such as
+        'SOC[group]') the model's ``relate`` says which elements."""
+        out: list[tuple[Variable, int]] = []
+        for entry in v.depends:
+            d, selector = self.dependency(entry)
+            if d.size is None:
+                idx = [0]
+            elif selector is None and v.size == d.size:
+                idx = [j]
+            elif selector is None and v.size is None:
+                idx = list(range(d.n))
+            else:
+                if self.relate is None:
+                    raise BuildError(f"{self.directory / 'model.toml'}: {v.name!r} depends on "
+                                     f"{entry!r}, which needs the build's element relations")
+                idx = list(self.relate(selector, v.size or "", j, d.size))
+            out += [(d, i) for i in idx if (d, i) not in out]
+        return out
+
 
 def _eval_start(expr, cell: dict, where: str):
     """A number, bool, or '=expr' over the cell file's sections (e.g. '=1/electrical.capacity_C')."""
@@ -140,8 +203,10 @@ def _eval_start(expr, cell: dict, where: str):
         raise BuildError(f"{where}: cannot evaluate start {expr!r}: {exc}") from None
 
 
-def load_model(name: str = "battery") -> Model:
-    """Read and check ``models/<name>/model.toml`` against the cell file it names."""
+def load_model(name: str = "battery", dimensions: dict[str, int] | None = None) -> Model:
+    """Read and check ``models/<name>/model.toml`` against the cell file it names.
+    ``dimensions``: the sizes of the dimensions the model's ``[dimensions]`` table
+    declares (array variables have ``size = "<dimension>"``)."""
     directory = MODELS_DIR / name
     path = directory / "model.toml"
     with open(path, "rb") as fh:
@@ -149,8 +214,10 @@ def load_model(name: str = "battery") -> Model:
     head = raw["model"]
     cell_path = cell_file_path(head["cell_file"])
     cell = load_raw(cell_path)
-    allowed = set(Variable.__dataclass_fields__) - {"vr"}
+    dims = _resolve_dimensions(path, raw.get("dimensions", {}), dimensions or {})
+    allowed = set(Variable.__dataclass_fields__) - {"vr", "n"}
     variables = []
+    slot = 1  # the value references (slots) of v[]; 0 is time
     for k, item in enumerate(raw["variable"], start=1):
         unknown = set(item) - allowed
         where = f"{path}: variable {item.get('name', k)!r}"
@@ -162,28 +229,58 @@ def load_model(name: str = "battery") -> Model:
         variability = item.get("variability", "continuous" if item.get("type", "Real") == "Real" else "discrete")
         if item.get("type") == "Boolean" and variability == "continuous":
             raise BuildError(f"{where}: a Boolean cannot be continuous")
-        v = Variable(vr=k, variability=variability, **{kk: vv for kk, vv in item.items() if kk != "variability"})
+        v = Variable(vr=slot, variability=variability, **{kk: vv for kk, vv in item.items() if kk != "variability"})
+        if v.size is not None:
+            if v.size not in dims:
+                raise BuildError(f"{where}: size {v.size!r} is not a dimension of [dimensions] "
+                                 f"({', '.join(dims) or 'none declared'})")
+            v.n = dims[v.size]
         v.start = _eval_start(v.start, cell, where)
         variables.append(v)
+        slot += v.n
     tables = {}
     for cname, (key, scale) in raw.get("tables", {}).items():
         section, _, entry = key.partition(".")
         tables[cname] = [float(x) * scale for x in cell[section][entry]]
+    step_slots = head.get("step_slots", 1)
+    if isinstance(step_slots, str):
+        if step_slots not in dims:
+            raise BuildError(f"{path}: step_slots {step_slots!r} is not a dimension of [dimensions]")
+        step_slots = dims[step_slots]
     model = Model(
         identifier=head["identifier"], description=head["description"], directory=directory,
         sources=list(head["sources"]), variables=variables, tables=tables,
         default_experiment=dict(head.get("default_experiment", {})),
-        input_files=[path, cell_path],
+        input_files=[path, cell_path], headers=list(head.get("headers", [])), dimensions=dims,
+        own_integration=bool(head.get("own_integration", False)), step_slots=int(step_slots),
     )
+    for h in model.headers:
+        model.input_files.append((directory / h).resolve())
     names = [v.name for v in variables]
     if len(set(names)) != len(names):
         raise BuildError(f"{path}: duplicate variable names")
     for v in variables:
         for d in v.depends:
-            model.var(d)
+            model.dependency(d)
         if v.state:
-            model.derivative(v)
+            d = model.derivative(v)
+            if d.size != v.size:
+                raise BuildError(f"{path}: {d.name!r} must have the size of its state {v.name!r}")
     return model
+
+
+def _resolve_dimensions(path: Path, declared: dict, given: dict[str, int]) -> dict[str, int]:
+    """The sizes of the model's declared dimensions from the build's ``given`` ones."""
+    missing = [d for d in declared if d not in given]
+    extra = [d for d in given if d not in declared]
+    if missing or extra:
+        raise BuildError(f"{path}: the build must give the sizes of the dimensions "
+                         f"{sorted(declared) or 'none'}" + (f"; missing {missing}" if missing else "")
+                         + (f"; unknown {extra}" if extra else ""))
+    for d, n in given.items():
+        if not (isinstance(n, int) and n >= 1):
+            raise BuildError(f"{path}: dimension {d!r} must be a positive integer, got {n!r}")
+    return dict(given)
 
 
 # --------------------------------------------------------------------------- generated C
@@ -195,19 +292,27 @@ def _c_double(x) -> str:
     return repr(float(x))
 
 
-def generate_config(model: Model, token: str) -> tuple[str, str]:
-    """model_config.h and model_config.c for the model."""
-    n_vr = max(v.vr for v in model.variables) + 1
+def generate_config(model: Model, token: str, fmi_version: str = "2.0") -> tuple[str, str]:
+    """model_config.h and model_config.c for the model (``fmi_version`` decides which
+    slots are value references: every element in FMI 2.0, the first of an array in 3.0)."""
+    n_vr = model.n_slots
     states = model.states
+    state_slots = [(s, j) for s in states for j in range(s.n)]  # variable-major, as in FMI 3
     h = [
         "/* Generated by cosim/build.py from model.toml and the cell file: do not edit. */",
         "#ifndef MODEL_CONFIG_H", "#define MODEL_CONFIG_H", "",
         f'#define MODEL_IDENTIFIER_STRING "{model.identifier}"',
         f'#define INSTANTIATION_TOKEN "{token}"',
-        f"#define N_VR {n_vr}", f"#define N_STATES {len(states)}",
+        f"#define N_VR {n_vr}", f"#define N_STATES {len(state_slots)}",
     ]
     for k, v in CS_SETTINGS.items():
         h.append(f"#define {k} {v!r}")
+    if model.own_integration:
+        h += ["#define MODEL_OWN_INTEGRATION 1", f"#define SOLVER_STEP_SLOTS {model.step_slots}"]
+    for name, size in model.dimensions.items():
+        h.append(f"#define N_{name.upper()} {size}")
+    for name, value in model.defines.items():
+        h.append(f"#define {name} {value!r}")
     h += ["", "enum { TYPE_REAL, TYPE_BOOLEAN };",
           "enum { " + ", ".join(f"CAUS_{c.upper()}" for c in CAUSALITIES) + " };",
           "enum { " + ", ".join(f"VARIAB_{c.upper()}" for c in VARIABILITIES) + " };", "",
@@ -217,6 +322,7 @@ def generate_config(model: Model, token: str) -> tuple[str, str]:
     h += ["", "extern const double VAR_START[N_VR];", "extern const unsigned char VAR_TYPE[N_VR];",
           "extern const unsigned char VAR_CAUSALITY[N_VR];", "extern const unsigned char VAR_VARIABILITY[N_VR];",
           "extern const unsigned char VAR_HAS_START[N_VR];", "extern const char *const VAR_NAME[N_VR];",
+          "extern const unsigned VAR_VR_SIZE[N_VR];",
           "extern const unsigned STATE_VR[N_STATES];", "extern const unsigned DER_VR[N_STATES];",
           "extern const double STATE_NOMINAL[N_STATES];"]
     lengths = {len(t) for t in model.tables.values()}
@@ -228,29 +334,38 @@ def generate_config(model: Model, token: str) -> tuple[str, str]:
             h.append(f"extern const double {name}[TABLE_LEN];")
     h += ["", "#endif", ""]
 
-    by_vr = {v.vr: v for v in model.variables}
+    # slot -> (variable, element)
+    by_slot = {v.vr + j: (v, j) for v in model.variables for j in range(v.n)}
 
     def column(fn, default):
-        return ", ".join(fn(by_vr[i]) if i in by_vr else default for i in range(n_vr))
+        return ", ".join(fn(*by_slot[i]) if i in by_slot else default for i in range(n_vr))
+
+    def vr_size(v, j):
+        if fmi_version == "2.0":
+            return "1"
+        return str(v.n) if j == 0 else "0"
 
     c = ["/* Generated by cosim/build.py from model.toml and the cell file: do not edit. */",
          '#include <stddef.h>', '#include "model_config.h"', "",
          "const double VAR_START[N_VR] = {" + column(
-             lambda v: _c_double(0.0 if v.start is None else float(v.start)), "0.0") + "};",
+             lambda v, j: _c_double(0.0 if v.start is None else float(v.start)), "0.0") + "};",
          "const unsigned char VAR_TYPE[N_VR] = {" + column(
-             lambda v: "TYPE_BOOLEAN" if v.type == "Boolean" else "TYPE_REAL", "TYPE_REAL") + "};",
+             lambda v, j: "TYPE_BOOLEAN" if v.type == "Boolean" else "TYPE_REAL", "TYPE_REAL") + "};",
          "const unsigned char VAR_CAUSALITY[N_VR] = {" + column(
-             lambda v: f"CAUS_{v.causality.upper()}", "CAUS_INDEPENDENT") + "};",
+             lambda v, j: f"CAUS_{v.causality.upper()}", "CAUS_INDEPENDENT") + "};",
          "const unsigned char VAR_VARIABILITY[N_VR] = {" + column(
-             lambda v: f"VARIAB_{v.variability.upper()}", "VARIAB_CONTINUOUS") + "};",
+             lambda v, j: f"VARIAB_{v.variability.upper()}", "VARIAB_CONTINUOUS") + "};",
          "const unsigned char VAR_HAS_START[N_VR] = {" + column(
-             lambda v: "1" if v.start is not None else "0", "0") + "};",
+             lambda v, j: "1" if v.start is not None else "0", "0") + "};",
          "const char *const VAR_NAME[N_VR] = {" + ", ".join(
-             f'"{by_vr[i].name}"' if i in by_vr else ('"time"' if i == 0 else "NULL") for i in range(n_vr)) + "};",
-         "const unsigned STATE_VR[N_STATES] = {" + ", ".join(str(s.vr) for s in states) + "};",
-         "const unsigned DER_VR[N_STATES] = {" + ", ".join(str(model.derivative(s).vr) for s in states) + "};",
+             f'"{by_slot[i][0].element_name(by_slot[i][1])}"' if i in by_slot
+             else ('"time"' if i == 0 else "NULL") for i in range(n_vr)) + "};",
+         "const unsigned VAR_VR_SIZE[N_VR] = {" + column(vr_size, "1") + "};",
+         "const unsigned STATE_VR[N_STATES] = {" + ", ".join(str(s.vr + j) for s, j in state_slots) + "};",
+         "const unsigned DER_VR[N_STATES] = {" + ", ".join(
+             str(model.derivative(s).vr + j) for s, j in state_slots) + "};",
          "const double STATE_NOMINAL[N_STATES] = {" + ", ".join(
-             _c_double(s.nominal or 1.0) for s in states) + "};"]
+             _c_double(s.nominal or 1.0) for s, j in state_slots) + "};"]
     for name, values in model.tables.items():
         c.append(f"const double {name}[TABLE_LEN] = {{" + ", ".join(_c_double(x) for x in values) + "};")
     return "\n".join(h), "\n".join(c) + "\n"
@@ -285,12 +400,14 @@ def _log_categories(parent: ET.Element) -> None:
         ET.SubElement(cats, "Category", name=name, description=text)
 
 
-def _real_attrs(v: Variable) -> dict:
+def _real_attrs(v: Variable, n_start: int = 1) -> dict:
+    """Attributes of a Real/Float64 element; ``n_start``: how often the start value is
+    repeated (the elements of an FMI 3 array)."""
     a = {}
     if v.unit:
         a["unit"] = v.unit
     if v.start is not None:
-        a["start"] = _fmt(v.start)
+        a["start"] = " ".join([_fmt(v.start)] * n_start)
     for key in ("min", "max", "nominal"):
         if getattr(v, key) is not None:
             a[key] = _fmt(getattr(v, key))
@@ -302,10 +419,17 @@ def _serialize(root: ET.Element) -> str:
     return '<?xml version="1.0" encoding="UTF-8"?>\n' + ET.tostring(root, encoding="unicode") + "\n"
 
 
+def _naming(model: Model) -> str:
+    """FMI structured naming (SOC[1], der(SOC[1])) for a model with arrays."""
+    return "structured" if model.has_arrays else "flat"
+
+
 def model_description_fmi2(model: Model, token: str, sources: list[str]) -> str:
+    """FMI 2.0: an array variable becomes one ScalarVariable per element, named
+    ``name[1]`` ... ``name[n]`` (structured naming), with element-wise dependencies."""
     root = ET.Element("fmiModelDescription", fmiVersion="2.0", modelName=model.identifier, guid=token,
                       description=model.description, generationTool=f"battery-cosim {__version__}",
-                      variableNamingConvention="flat", numberOfEventIndicators="0")
+                      variableNamingConvention=_naming(model), numberOfEventIndicators="0")
     for tag, extra in (("ModelExchange", {}), ("CoSimulation", {"canHandleVariableCommunicationStepSize": "true"})):
         el = ET.SubElement(root, tag, modelIdentifier=model.identifier, canGetAndSetFMUstate="true",
                            canSerializeFMUstate="true", **extra)
@@ -316,11 +440,12 @@ def model_description_fmi2(model: Model, token: str, sources: list[str]) -> str:
     _log_categories(root)
     _default_experiment(model, root)
     mv = ET.SubElement(root, "ModelVariables")
-    index = {}
-    for k, v in enumerate(model.variables, start=1):
-        index[v.name] = k
-        attrs = {"name": v.name, "valueReference": str(v.vr), "description": v.description,
-                 "causality": v.causality, "variability": v.variability}
+    elements = [(v, j) for v in model.variables for j in range(v.n)]
+    index = {(v.name, j): k for k, (v, j) in enumerate(elements, start=1)}
+    for v, j in elements:
+        attrs = {"name": v.element_name(j), "valueReference": str(v.vr + j),
+                 "description": v.description, "causality": v.causality,
+                 "variability": v.variability}
         if v.initial:
             attrs["initial"] = v.initial
         sv = ET.SubElement(mv, "ScalarVariable", **attrs)
@@ -329,30 +454,34 @@ def model_description_fmi2(model: Model, token: str, sources: list[str]) -> str:
         else:
             ra = _real_attrs(v)
             if v.derivative_of:
-                ra["derivative"] = str(model.variables.index(model.var(v.derivative_of)) + 1)
+                ra["derivative"] = str(index[(v.derivative_of, j)])
             ET.SubElement(sv, "Real", **ra)
+
+    def deps(v, j):
+        return " ".join(str(index[(d.name, i)]) for d, i in model.element_dependencies(v, j))
+
     ms = ET.SubElement(root, "ModelStructure")
     outs = ET.SubElement(ms, "Outputs")
-    for v in model.variables:
+    for v, j in elements:
         if v.causality == "output":
-            ET.SubElement(outs, "Unknown", index=str(index[v.name]),
-                          dependencies=" ".join(str(index[d]) for d in v.depends))
+            ET.SubElement(outs, "Unknown", index=str(index[(v.name, j)]), dependencies=deps(v, j))
     ders = ET.SubElement(ms, "Derivatives")
     for s in model.states:
         d = model.derivative(s)
-        ET.SubElement(ders, "Unknown", index=str(index[d.name]),
-                      dependencies=" ".join(str(index[x]) for x in d.depends))
+        for j in range(d.n):
+            ET.SubElement(ders, "Unknown", index=str(index[(d.name, j)]), dependencies=deps(d, j))
     init = ET.SubElement(ms, "InitialUnknowns")
-    for v in model.variables:
+    for v, j in elements:
         if (v.causality == "output" and v.initial in (None, "calculated", "approx")) or v.derivative_of:
-            ET.SubElement(init, "Unknown", index=str(index[v.name]))
+            ET.SubElement(init, "Unknown", index=str(index[(v.name, j)]))
     return _serialize(root)
 
 
 def model_description_fmi3(model: Model, token: str) -> str:
+    """FMI 3.0: an array variable is one variable with a ``<Dimension>`` of fixed size."""
     root = ET.Element("fmiModelDescription", fmiVersion="3.0", modelName=model.identifier,
                       instantiationToken=token, description=model.description,
-                      generationTool=f"battery-cosim {__version__}", variableNamingConvention="flat")
+                      generationTool=f"battery-cosim {__version__}", variableNamingConvention=_naming(model))
     common = {"modelIdentifier": model.identifier, "canGetAndSetFMUState": "true", "canSerializeFMUState": "true"}
     # the SOC window guard runs in fmi3CompletedIntegratorStep: importers call it only
     # when the FMU asks (the FMI 3 default is false)
@@ -370,21 +499,30 @@ def model_description_fmi3(model: Model, token: str) -> str:
         if v.initial:
             attrs["initial"] = v.initial
         if v.type == "Boolean":
-            ET.SubElement(mv, "Boolean", **attrs, start=_fmt(bool(v.start)))
+            el = ET.SubElement(mv, "Boolean", **attrs, start=" ".join([_fmt(bool(v.start))] * v.n))
         else:
-            attrs.update(_real_attrs(v))
+            attrs.update(_real_attrs(v, v.n))
             if v.derivative_of:
                 attrs["derivative"] = str(model.var(v.derivative_of).vr)
-            ET.SubElement(mv, "Float64", **attrs)
+            el = ET.SubElement(mv, "Float64", **attrs)
+        if v.size is not None:
+            ET.SubElement(el, "Dimension", start=str(v.n))
+
+    def deps(v):
+        refs: list[int] = []
+        for entry in v.depends:
+            r = model.dependency(entry)[0].vr
+            if r not in refs:
+                refs.append(r)
+        return " ".join(map(str, refs))
+
     ms = ET.SubElement(root, "ModelStructure")
-    vr = {v.name: v.vr for v in model.variables}
     for v in model.variables:
         if v.causality == "output":
-            ET.SubElement(ms, "Output", valueReference=str(v.vr), dependencies=" ".join(str(vr[d]) for d in v.depends))
+            ET.SubElement(ms, "Output", valueReference=str(v.vr), dependencies=deps(v))
     for s in model.states:
         d = model.derivative(s)
-        ET.SubElement(ms, "ContinuousStateDerivative", valueReference=str(d.vr),
-                      dependencies=" ".join(str(vr[x]) for x in d.depends))
+        ET.SubElement(ms, "ContinuousStateDerivative", valueReference=str(d.vr), dependencies=deps(d))
     for v in model.variables:
         if (v.causality == "output" and v.initial in (None, "calculated", "approx")) or v.derivative_of:
             ET.SubElement(ms, "InitialUnknown", valueReference=str(v.vr))
@@ -436,7 +574,8 @@ def compile_shared_library(sources: list[Path], include_dirs: list[Path], output
 
 
 def _input_hash(model: Model, fmi_version: str) -> str:
-    h = hashlib.sha256(f"{__version__}|{fmi_version}|{CS_SETTINGS}".encode())
+    h = hashlib.sha256(f"{__version__}|{fmi_version}|{CS_SETTINGS}|{model.identifier}|"
+                       f"{model.dimensions}|{model.defines}".encode())
     files = list(model.input_files) + [Path(__file__)]
     files += [model.directory / s for s in model.sources]
     files += sorted(FMI_GLUE_DIR.glob("*.[ch]"))
@@ -453,12 +592,14 @@ def fmu_path(name: str = "battery", fmi_version: str = "2.0", out_dir: Path | No
 
 
 def build_fmu(name: str = "battery", fmi_version: str = "2.0", out_dir: Path | None = None,
-              force: bool = False) -> Path:
-    """Build one FMU; returns its path. Skips the build when nothing changed."""
+              force: bool = False, *, model: Model | None = None, target: Path | None = None) -> Path:
+    """Build one FMU; returns its path. Skips the build when nothing changed.
+    ``model``/``target``: an already loaded model (e.g. with build-time dimensions, see
+    :func:`build_pack_fmu`) and the FMU file to write."""
     if fmi_version not in ("2.0", "3.0"):
         raise BuildError(f"fmi_version {fmi_version!r} must be '2.0' or '3.0'")
-    model = load_model(name)
-    target = fmu_path(name, fmi_version, out_dir)
+    model = model or load_model(name)
+    target = target or fmu_path(name, fmi_version, out_dir)
     digest = _input_hash(model, fmi_version)
     if not force and target.exists():
         try:
@@ -471,7 +612,7 @@ def build_fmu(name: str = "battery", fmi_version: str = "2.0", out_dir: Path | N
     glue = "fmi2.c" if fmi_version == "2.0" else "fmi3.c"
     source_names = list(model.sources) + list(GLUE_SOURCES) + [glue, "model_config.c"]
     token = instantiation_token(model, digest)
-    config_h, config_c = generate_config(model, token)
+    config_h, config_c = generate_config(model, token, fmi_version)
 
     with tempfile.TemporaryDirectory(prefix="cosim-build-") as tmp:
         root = Path(tmp) / "fmu"
@@ -479,6 +620,8 @@ def build_fmu(name: str = "battery", fmi_version: str = "2.0", out_dir: Path | N
         src.mkdir(parents=True)
         for s in model.sources:
             shutil.copy2(model.directory / s, src / s)
+        for s in model.headers:
+            shutil.copy2(model.directory / s, src / Path(s).name)
         for s in list(GLUE_SOURCES) + [glue] + list(GLUE_HEADERS):
             shutil.copy2(FMI_GLUE_DIR / s, src / s)
         (src / "model_config.h").write_text(config_h)

@@ -2,37 +2,27 @@
  * Optimal Charging of Batteries", Eqs. (1)-(7).
  *
  * States x = [SOC, V_c, T, theta, R]; inputs I (> 0 discharge), T_inf, f, DOD,
- * theta_ext, R_ext. Value references VR_<name> and the OCV / entropy tables come from
- * model_config.h, generated from model.toml and the cell file by cosim/build.py. */
+ * theta_ext, R_ext. The equations are in cell_equations.h (shared with the pack plant,
+ * models/pack); this file maps the FMU variables onto them and checks them. Value
+ * references VR_<name> and the OCV / entropy tables come from model_config.h,
+ * generated from model.toml and the cell file by cosim/build.py. */
 #include <math.h>
 
 #include "model_api.h"
+#include "cell_equations.h"
 
 #define V(name) (m->s.v[VR_##name])
 
-/* Linear interpolation in a table over the evenly spaced SOC grid SOC_TABLE;
- * SOC is clamped to the table range [0, 1]. */
-static double soc_table_lookup(const double *table, double soc) {
-    const double step = SOC_TABLE[1] - SOC_TABLE[0];
-    double s = soc < SOC_TABLE[0] ? SOC_TABLE[0] : soc;
-    int k;
-    double w;
-    /* NaN passes both clamps; casting it to int is undefined behaviour */
-    if (isnan(soc)) return NAN;
-    if (s > SOC_TABLE[TABLE_LEN - 1]) s = SOC_TABLE[TABLE_LEN - 1];
-    k = (int)((s - SOC_TABLE[0]) / step);
-    if (k > TABLE_LEN - 2) k = TABLE_LEN - 2;
-    w = (s - SOC_TABLE[k]) / step;
-    return table[k] + w * (table[k + 1] - table[k]);
-}
-
 Status model_evaluate(ModelInstance *m) {
-    const double I = V(I), soc = V(SOC), v_c = V(V_c), T = V(T);
     const int external = V(use_external_aging) != 0.0;
-    double theta, R, ocv, mu, mcp, ha, q_irr, q_rev, q_cool;
+    CellParameters p;
+    CellState x;
+    CellInputs u;
+    CellOutputs y;
+    double ocv, mu;
 
-    if (!isfinite(soc)) {
-        log_error(m, "SOC = %g at t = %g s is not a finite number", soc, m->s.time);
+    if (!isfinite(V(SOC))) {
+        log_error(m, "SOC = %g at t = %g s is not a finite number", V(SOC), m->s.time);
         return ST_ERROR;
     }
     if (external) {
@@ -40,49 +30,59 @@ Status model_evaluate(ModelInstance *m) {
         V(theta) = V(theta_ext);
         V(R) = V(R_ext);
     }
-    theta = V(theta);
-    R = V(R);
-    if (!(theta > 0.0)) {
-        log_error(m, "theta = %g 1/C at t = %g s: the capacity 1/theta must be positive%s", theta,
+    if (!(V(theta) > 0.0)) {
+        log_error(m, "theta = %g 1/C at t = %g s: the capacity 1/theta must be positive%s", V(theta),
                   m->s.time, external ? " (input theta_ext)" : "");
         return ST_ERROR;
     }
-    if (R < 0.0) {
-        log_error(m, "R = %g Ohm at t = %g s: the series resistance must not be negative%s", R,
+    if (V(R) < 0.0) {
+        log_error(m, "R = %g Ohm at t = %g s: the series resistance must not be negative%s", V(R),
                   m->s.time, external ? " (input R_ext)" : "");
         return ST_ERROR;
     }
 
-    ocv = soc_table_lookup(OCV_TABLE, soc);
-    mu = soc_table_lookup(MU_TABLE, soc);
-    mcp = V(m) * V(c_p);
-    ha = V(h) * V(A_surface);
+    p.tau_RC = V(tau_RC);
+    p.C1 = V(C1);
+    p.mcp = V(m) * V(c_p);
+    p.hA = V(h) * V(A_surface);
+    p.K_theta[0] = V(K_theta1);
+    p.K_theta[1] = V(K_theta2);
+    p.K_theta[2] = V(K_theta3);
+    p.K_theta[3] = V(K_theta4);
+    p.K_theta[4] = V(K_theta5);
+    p.K_R[0] = V(K_R1);
+    p.K_R[1] = V(K_R2);
+    p.K_R[2] = V(K_R3);
+    p.K_R[3] = V(K_R4);
+    p.K_R[4] = V(K_R5);
+    p.aging = !external;
+    x.soc = V(SOC);
+    x.v_c = V(V_c);
+    x.T = V(T);
+    x.theta = V(theta);
+    x.R = V(R);
+    u.I = V(I);
+    u.T_inf = V(T_inf);
+    u.f = V(f);
+    u.q_in = 0.0;
+    u.dod = V(DOD);
 
-    V(OCV) = ocv;
-    V(mu) = mu;
-    V(V_t) = ocv - v_c - I * R;            /* Eq. (3) */
-    V(capacity_Ah) = 1.0 / (3600.0 * theta);
+    cell_ocv(x.soc, &ocv, &mu);
+    cell_equations(&p, &x, &u, ocv, mu, &y);
 
-    q_irr = I * (ocv - V(V_t));            /* = I*V_c + I^2*R */
-    q_rev = -I * T * mu;                   /* entropic heat, Eq. (4) */
-    q_cool = ha * (T - V(T_inf));
-    V(Q_irreversible) = q_irr;
-    V(Q_reversible) = q_rev;
+    V(OCV) = y.ocv;
+    V(mu) = y.mu;
+    V(V_t) = y.v_t;
+    V(capacity_Ah) = 1.0 / (3600.0 * x.theta);
+    V(Q_irreversible) = y.q_irr;
+    V(Q_reversible) = y.q_rev;
     V(Q_fault) = V(f);
-    V(Q_cooling) = q_cool;
-
-    V(der_SOC) = -theta * I;                              /* Eq. (1) */
-    V(der_V_c) = -v_c / V(tau_RC) + I / V(C1);            /* Eq. (2) */
-    V(der_T) = (-q_cool + q_irr + q_rev + V(f)) / mcp;    /* Eqs. (4), (7) */
-    if (external) {
-        V(der_theta) = 0.0;
-        V(der_R) = 0.0;
-    } else {
-        V(der_theta) = V(K_theta1) * theta + V(K_theta2) * soc + V(K_theta3) * T +
-                        V(K_theta4) * I + V(K_theta5) * V(DOD);   /* Eq. (5) */
-        V(der_R) = V(K_R1) * R + V(K_R2) * soc + V(K_R3) * T + V(K_R4) * I +
-                    V(K_R5) * V(DOD);                           /* Eq. (6) */
-    }
+    V(Q_cooling) = y.q_cool;
+    V(der_SOC) = y.der_soc;
+    V(der_V_c) = y.der_v_c;
+    V(der_T) = y.der_T;
+    V(der_theta) = y.der_theta;
+    V(der_R) = y.der_R;
     return ST_OK;
 }
 

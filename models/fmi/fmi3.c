@@ -177,48 +177,63 @@ fmi3Status fmi3Reset(fmi3Instance instance) {
 }
 
 /* ---- Float64 and Boolean ------------------------------------------------------------ */
+/* Checks the value references (known, of this type) and that nValues is the number of
+ * values they move (an array moves all its elements, row-major). */
 static int check_type(fmi3Instance instance, const fmi3ValueReference vr[], size_t n, int type,
-                      const char *function) {
-    size_t i;
+                      size_t n_values, const char *function) {
+    size_t i, total = 0;
     if (n > 0 && !vr) {
         log_error(INST, "%s: null value reference array", function);
         return 1;
     }
     for (i = 0; i < n; ++i) {
-        if (vr[i] == VR_time && type == TYPE_REAL) continue;
-        if (vr[i] >= N_VR || VAR_NAME[vr[i]] == NULL || VAR_TYPE[vr[i]] != type) {
+        if (vr[i] == VR_time && type == TYPE_REAL) {
+            ++total;
+            continue;
+        }
+        if (vr[i] >= N_VR || VAR_NAME[vr[i]] == NULL || VAR_VR_SIZE[vr[i]] == 0 ||
+            VAR_TYPE[vr[i]] != type) {
             log_error(INST, "%s: value reference %u is not a %s variable", function, vr[i],
                       type == TYPE_REAL ? "Float64" : "Boolean");
             return 1;
         }
+        total += VAR_VR_SIZE[vr[i]];
+    }
+    if (total != n_values) {
+        log_error(INST, "%s: %u values for %u value references that hold %u values", function,
+                  (unsigned)n_values, (unsigned)n, (unsigned)total);
+        return 1;
     }
     return 0;
 }
 
 fmi3Status fmi3GetFloat64(fmi3Instance instance, const fmi3ValueReference valueReferences[],
                           size_t nValueReferences, fmi3Float64 values[], size_t nValues) {
-    size_t i;
+    size_t i, pos = 0;
     Status s;
     if (invalid(instance, "fmi3GetFloat64", READABLE)) return fmi3Error;
-    if (nValues != nValueReferences || (nValues > 0 && !values) ||
-        check_type(instance, valueReferences, nValueReferences, TYPE_REAL, "fmi3GetFloat64"))
+    if ((nValues > 0 && !values) ||
+        check_type(instance, valueReferences, nValueReferences, TYPE_REAL, nValues,
+                   "fmi3GetFloat64"))
         return fail(instance, ST_ERROR);
     for (i = 0; i < nValueReferences; ++i) {
-        if (valueReferences[i] == VR_time) {
-            values[i] = INST->s.time;
+        const fmi3ValueReference r = valueReferences[i];
+        if (r == VR_time) {
+            values[pos++] = INST->s.time;
             continue;
         }
-        s = instance_get(INST, &valueReferences[i], 1, &values[i], "fmi3GetFloat64");
+        s = instance_get_slots(INST, r, VAR_VR_SIZE[r], &values[pos], "fmi3GetFloat64");
         if (s != ST_OK) return fail(instance, s);
+        pos += VAR_VR_SIZE[r];
     }
     return fmi3OK;
 }
 
 fmi3Status fmi3SetFloat64(fmi3Instance instance, const fmi3ValueReference valueReferences[],
                           size_t nValueReferences, const fmi3Float64 values[], size_t nValues) {
-    size_t i;
+    size_t i, pos = 0;
     if (invalid(instance, "fmi3SetFloat64", RUNNING)) return fmi3Error;
-    if (nValues != nValueReferences || (nValues > 0 && (!values || !valueReferences))) {
+    if (nValues > 0 && (!values || !valueReferences)) {
         log_error(INST, "fmi3SetFloat64: %u values for %u value references, or a null array",
                   (unsigned)nValues, (unsigned)nValueReferences);
         return fail(instance, ST_ERROR);
@@ -229,33 +244,48 @@ fmi3Status fmi3SetFloat64(fmi3Instance instance, const fmi3ValueReference valueR
             return fail(instance, ST_ERROR);
         }
     }
-    if (check_type(instance, valueReferences, nValueReferences, TYPE_REAL, "fmi3SetFloat64"))
+    if (check_type(instance, valueReferences, nValueReferences, TYPE_REAL, nValues,
+                   "fmi3SetFloat64"))
         return fail(instance, ST_ERROR);
-    return fail(instance, instance_set(INST, valueReferences, nValueReferences, values, "fmi3SetFloat64"));
+    for (i = 0; i < nValueReferences; ++i) {
+        const fmi3ValueReference r = valueReferences[i];
+        Status s = instance_set_slots(INST, r, VAR_VR_SIZE[r], &values[pos], "fmi3SetFloat64");
+        if (s != ST_OK) return fail(instance, s);
+        pos += VAR_VR_SIZE[r];
+    }
+    return fmi3OK;
 }
 
 fmi3Status fmi3GetBoolean(fmi3Instance instance, const fmi3ValueReference valueReferences[],
                           size_t nValueReferences, fmi3Boolean values[], size_t nValues) {
-    size_t i;
+    size_t i, j, pos = 0;
     if (invalid(instance, "fmi3GetBoolean", READABLE)) return fmi3Error;
-    if (nValues != nValueReferences || (nValues > 0 && !values) ||
-        check_type(instance, valueReferences, nValueReferences, TYPE_BOOLEAN, "fmi3GetBoolean"))
+    if ((nValues > 0 && !values) ||
+        check_type(instance, valueReferences, nValueReferences, TYPE_BOOLEAN, nValues,
+                   "fmi3GetBoolean"))
         return fail(instance, ST_ERROR);
-    for (i = 0; i < nValueReferences; ++i) values[i] = INST->s.v[valueReferences[i]] != 0.0;
+    for (i = 0; i < nValueReferences; ++i) {
+        const fmi3ValueReference r = valueReferences[i];
+        for (j = 0; j < VAR_VR_SIZE[r]; ++j) values[pos++] = INST->s.v[r + j] != 0.0;
+    }
     return fmi3OK;
 }
 
 fmi3Status fmi3SetBoolean(fmi3Instance instance, const fmi3ValueReference valueReferences[],
                           size_t nValueReferences, const fmi3Boolean values[], size_t nValues) {
-    size_t i;
+    size_t i, j, pos = 0;
     if (invalid(instance, "fmi3SetBoolean", RUNNING)) return fmi3Error;
-    if (nValues != nValueReferences || (nValues > 0 && !values) ||
-        check_type(instance, valueReferences, nValueReferences, TYPE_BOOLEAN, "fmi3SetBoolean"))
+    if ((nValues > 0 && !values) ||
+        check_type(instance, valueReferences, nValueReferences, TYPE_BOOLEAN, nValues,
+                   "fmi3SetBoolean"))
         return fail(instance, ST_ERROR);
     for (i = 0; i < nValueReferences; ++i) {
-        const double x = values[i] ? 1.0 : 0.0;
-        Status s = instance_set(INST, &valueReferences[i], 1, &x, "fmi3SetBoolean");
-        if (s != ST_OK) return fail(instance, s);
+        const fmi3ValueReference r = valueReferences[i];
+        for (j = 0; j < VAR_VR_SIZE[r]; ++j) {
+            const double x = values[pos++] ? 1.0 : 0.0;
+            Status s = instance_set_slots(INST, r + (unsigned)j, 1, &x, "fmi3SetBoolean");
+            if (s != ST_OK) return fail(instance, s);
+        }
     }
     return fmi3OK;
 }

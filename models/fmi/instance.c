@@ -44,7 +44,7 @@ void instance_free(ModelInstance *m) { free(m); }
 void instance_reset(ModelInstance *m) {
     memcpy(m->s.v, VAR_START, sizeof(m->s.v));
     m->s.time = 0.0;
-    m->s.solver_h = 0.0;
+    memset(m->s.solver_h, 0, sizeof(m->s.solver_h));
     m->s.phase = PHASE_INSTANTIATED;
     m->s.dirty = 1;
     m->last_error[0] = '\0';
@@ -69,6 +69,26 @@ static int settable(const ModelInstance *m, unsigned vr) {
     }
 }
 
+/* One checked write into a slot (known variable, finite value, settable now). */
+static Status set_slot(ModelInstance *m, unsigned r, double value, const char *function) {
+    if (r >= N_VR || VAR_NAME[r] == NULL) {
+        log_error(m, "%s: unknown value reference %u", function, r);
+        return ST_ERROR;
+    }
+    if (!isfinite(value)) {
+        log_error(m, "%s: %s = %g at t = %g s is not a finite number", function, VAR_NAME[r],
+                  value, m->s.time);
+        return ST_ERROR;
+    }
+    if (!settable(m, r)) {
+        log_error(m, "%s: variable %s cannot be set in this state of the FMU", function,
+                  VAR_NAME[r]);
+        return ST_ERROR;
+    }
+    m->s.v[r] = value;
+    return ST_OK;
+}
+
 Status instance_set(ModelInstance *m, const unsigned vr[], size_t n, const double value[],
                     const char *function) {
     size_t i;
@@ -77,24 +97,21 @@ Status instance_set(ModelInstance *m, const unsigned vr[], size_t n, const doubl
         return ST_ERROR;
     }
     for (i = 0; i < n; ++i) {
-        const unsigned r = vr[i];
-        if (r >= N_VR || VAR_NAME[r] == NULL) {
-            log_error(m, "%s: unknown value reference %u", function, r);
-            return ST_ERROR;
-        }
-        if (!isfinite(value[i])) {
-            log_error(m, "%s: %s = %g at t = %g s is not a finite number", function, VAR_NAME[r],
-                      value[i], m->s.time);
-            return ST_ERROR;
-        }
-        if (!settable(m, r)) {
-            log_error(m, "%s: variable %s cannot be set in this state of the FMU", function,
-                      VAR_NAME[r]);
-            return ST_ERROR;
-        }
-        m->s.v[r] = value[i];
+        Status status = set_slot(m, vr[i], value[i], function);
+        if (status != ST_OK) return status;
     }
     if (n > 0) m->s.dirty = 1;
+    return ST_OK;
+}
+
+Status instance_set_slots(ModelInstance *m, unsigned first, size_t count, const double value[],
+                          const char *function) {
+    size_t j;
+    for (j = 0; j < count; ++j) {
+        Status status = set_slot(m, first + (unsigned)j, value[j], function);
+        if (status != ST_OK) return status;
+    }
+    if (count > 0) m->s.dirty = 1;
     return ST_OK;
 }
 
@@ -127,6 +144,21 @@ Status instance_get(ModelInstance *m, const unsigned vr[], size_t n, double valu
     return ST_OK;
 }
 
+Status instance_get_slots(ModelInstance *m, unsigned first, size_t count, double value[],
+                          const char *function) {
+    if (count == 0) return ST_OK;
+    if (first >= N_VR || count > (size_t)(N_VR - first)) {
+        log_error(m, "%s: unknown value reference %u", function, first);
+        return ST_ERROR;
+    }
+    if (m->s.phase != PHASE_INSTANTIATED) {
+        Status status = instance_evaluate(m);
+        if (status != ST_OK) return status;
+    }
+    memcpy(value, &m->s.v[first], count * sizeof(double));
+    return ST_OK;
+}
+
 Status instance_exit_initialization(ModelInstance *m) {
     Status status = model_check_parameters(m);
     if (status != ST_OK) return status;
@@ -148,7 +180,11 @@ Status instance_do_step(ModelInstance *m, double current_time, double h) {
     /* tunable parameters may have changed between steps */
     status = model_check_parameters(m);
     if (status != ST_OK) return status;
-    status = solver_integrate(m, h);
+#if defined(MODEL_OWN_INTEGRATION) && MODEL_OWN_INTEGRATION
+    status = model_integrate(m, h);
+#else
+    status = solver_integrate_model(m, h);
+#endif
     if (status != ST_OK) return status;
     m->s.time = current_time + h;
     m->s.dirty = 1;
@@ -205,11 +241,17 @@ Status instance_deserialize(ModelInstance *m, const char *buffer, size_t size, M
             return ST_ERROR;
         }
     }
-    if (out->phase < PHASE_INSTANTIATED || out->phase > PHASE_FAILED || !isfinite(out->time) ||
-        !(out->solver_h >= 0.0) || !isfinite(out->solver_h)) {
+    if (out->phase < PHASE_INSTANTIATED || out->phase > PHASE_FAILED || !isfinite(out->time)) {
         log_error(m, "DeSerializeFMUstate: the state is corrupt (phase %d, time %g s)", out->phase,
                   out->time);
         return ST_ERROR;
+    }
+    for (size_t i = 0; i < SOLVER_STEP_SLOTS; ++i) {
+        if (!(out->solver_h[i] >= 0.0) || !isfinite(out->solver_h[i])) {
+            log_error(m, "DeSerializeFMUstate: the state is corrupt (integrator step %g s)",
+                      out->solver_h[i]);
+            return ST_ERROR;
+        }
     }
     return ST_OK;
 }
