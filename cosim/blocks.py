@@ -35,6 +35,8 @@ outputs), ``True`` means all inputs. A block without feedthrough returns from
 its next tick. Optional ``parameters`` (tuple of attribute names) restricts which
 attributes scheduled events may set (``system.at(600, "ctrl.I_max", 0.5)``). The
 master passes the same ``u`` list at every tick, refilled in place: copy it to keep it.
+Optional ``input_start`` (one value per input slot) is what an unconnected input holds
+(default 0). Array ports: ``port_sizes``/``port_shapes`` (see :mod:`cosim.master`).
 
 Small ready-made blocks: :class:`Constant`, :class:`Gain`, :class:`Function`,
 :class:`Signal`, :class:`Lookup`, :class:`Integrator`.

@@ -659,19 +659,67 @@ def build_fmu(name: str = "battery", fmi_version: str = "2.0", out_dir: Path | N
     return target
 
 
+# --------------------------------------------------------------------------- packs
+#: the pack arrangements ``cosim build`` builds (models/pack; others with --pack)
+PACK_ARRANGEMENTS = ("1p12s", "4p24s")
+PACK_MODEL = "pack"
+
+
+def load_pack_model(arrangement) -> Model:
+    """models/pack for one arrangement ("4p24s" or a :class:`~cosim.pack.PackArrangement`):
+    the dimensions, the element relations and the identifier ``Pack_4p24s``."""
+    from .pack.arrangement import PackArrangement
+
+    arr = PackArrangement.parse(arrangement)
+    model = load_model(PACK_MODEL, {"cells": arr.n_cells, "groups": arr.n_series})
+    model.identifier = f"{model.identifier}_{arr.name}"
+    model.description = (f"{arr.name}: {arr.n_parallel} cell(s) in parallel per group, "
+                         f"{arr.n_series} groups in series ({arr.n_cells} cells). " + model.description)
+    model.defines = {"N_PARALLEL": arr.n_parallel}
+    model.relate = arr.related
+    return model
+
+
+def pack_fmu_path(arrangement, fmi_version: str = "2.0", out_dir: Path | None = None) -> Path:
+    """``fmus/Pack-4p24s.fmu`` (FMI 2.0) or ``fmus/Pack-4p24s-fmi3.fmu``."""
+    from .pack.arrangement import PackArrangement
+
+    name = PackArrangement.parse(arrangement).name
+    suffix = "" if fmi_version == "2.0" else "-fmi3"
+    return Path(out_dir or FMUS_DIR) / f"Pack-{name}{suffix}.fmu"
+
+
+def build_pack_fmu(arrangement, fmi_version: str = "2.0", out_dir: Path | None = None,
+                   force: bool = False) -> Path:
+    """Build the pack plant FMU of one arrangement; returns its path (skips the build
+    when nothing changed)."""
+    return build_fmu(PACK_MODEL, fmi_version, out_dir, force, model=load_pack_model(arrangement),
+                     target=pack_fmu_path(arrangement, fmi_version, out_dir))
+
+
+def ensure_pack_fmus(arrangements=PACK_ARRANGEMENTS) -> dict[tuple[str, str], Path]:
+    """Build the pack FMUs if missing or stale; {(arrangement, version): path}."""
+    return {(a, v): build_pack_fmu(a, v) for a in arrangements for v in ("2.0", "3.0")}
+
+
 def validate(path: Path) -> list[str]:
     from fmpy.validation import validate_fmu
 
     return validate_fmu(str(path))
 
 
-def build_all(force: bool = False, out_dir: Path | None = None) -> list[Path]:
-    """Build every model under models/ (folders with a model.toml), FMI 2.0 and 3.0."""
+def build_all(force: bool = False, out_dir: Path | None = None,
+              packs: tuple[str, ...] = PACK_ARRANGEMENTS) -> list[Path]:
+    """Build every model under models/ (folders with a model.toml), FMI 2.0 and 3.0; the
+    pack model (its dimensions are given at build time) in the arrangements ``packs``."""
     paths = []
     for d in sorted(MODELS_DIR.iterdir()):
-        if (d / "model.toml").exists():
+        if (d / "model.toml").exists() and d.name != PACK_MODEL:
             for version in ("2.0", "3.0"):
                 paths.append(build_fmu(d.name, version, out_dir=out_dir, force=force))
+    for arrangement in dict.fromkeys(packs):
+        for version in ("2.0", "3.0"):
+            paths.append(build_pack_fmu(arrangement, version, out_dir=out_dir, force=force))
     return paths
 
 

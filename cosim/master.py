@@ -75,7 +75,9 @@ Ports. A port holds one double per element; ``port_kinds`` of a block ("real",
 an Integer or Boolean output drives a Real input; a Real output drives an Integer or
 Boolean input only through a mapping) and recorded with their numpy type. An FMI 3
 array port of shape s takes prod(s) slots, recorded as ``block.port[i,j]``; its
-connections must join ports of the same shape.
+connections must join ports of the same shape. A Python block declares array ports with
+``port_sizes`` / ``port_shapes`` (port -> slots / shape); its ``u`` holds one value per
+slot and ``step`` returns one per output slot, elements flat in port order.
 
 Fast blocks (:mod:`cosim.fastblock`, every FMU block) give the master source lines
 that the generated loop inlines instead of a ``step`` call.
@@ -936,12 +938,21 @@ class System:
             else:
                 io = getattr(blk, "initial_outputs", None)
                 if io is not None:
-                    if len(io) != len(b.outputs):
+                    if len(io) != b.n_out:
                         raise ValueError(f"block {b.name!r}: initial_outputs has {len(io)} values "
-                                         f"for {len(b.outputs)} outputs")
+                                         f"for {b.n_out} output slots {b.outputs}")
                     for j, x in enumerate(io):
                         V[b.out_slot + j] = float(x)
-                self._python_inputs[b.idx] = [0.0] * len(b.inputs)
+                # one value per input slot (an array port: its elements, flat); an
+                # unconnected input keeps the block's input_start (default 0)
+                ist = getattr(blk, "input_start", None)
+                u0 = [0.0] * b.n_in if ist is None else [float(x) for x in ist]
+                if len(u0) != b.n_in:
+                    raise ValueError(f"block {b.name!r}: input_start has {len(u0)} values for "
+                                     f"{b.n_in} input slots {b.inputs}")
+                for j, x in enumerate(u0):
+                    V[b.in_slot + j] = x
+                self._python_inputs[b.idx] = u0
         # events at t0 before starting
         self._events_sorted = sorted(self._events, key=lambda e: e.time)
         self._ev_pos = 0
@@ -1038,11 +1049,12 @@ class System:
                 vals = np.broadcast_to(np.asarray(ev.value, dtype=float).ravel(), (size,))
                 for j, x in enumerate(vals):
                     self.V[b.in_slot + off + j] = float(x)
+                    if b.idx in self._python_inputs:
+                        self._python_inputs[b.idx][off + j] = float(x)
                 return
-            j = b.inputs.index(var)
             self.V[b.in_slot + off] = float(ev.value)
             if b.idx in self._python_inputs:
-                self._python_inputs[b.idx][j] = float(ev.value)
+                self._python_inputs[b.idx][off] = float(ev.value)
             return
         if b.is_fast:
             blk.set(var, ev.value)
@@ -1080,14 +1092,14 @@ class System:
                     if sb.pending_slot >= 0:
                         slot = sb.pending_slot + (c.src_slot - sb.out_slot)
                 out.append(Gather(c.dst_slot, c.mapping.expr(f"V[{slot}]"),
-                                  b.inputs.index(c.dst_port) if python_inputs else None))
+                                  c.dst_slot - b.in_slot if python_inputs else None))
             return out
 
         ticks: dict[int, BlockTick] = {}
         terminations: list[tuple[str, str]] = []
         for b in bl:
             bt = ticks[b.idx] = BlockTick(b.idx, b.period_ticks, gathers=gathers(b),
-                                          n_outputs=len(b.outputs), out_slot=b.out_slot)
+                                          n_outputs=b.n_out, out_slot=b.out_slot)
             if b.is_fast:
                 target = (b.out_slot if (b.is_feedthrough or b.pending_slot < 0)
                           else b.pending_slot)

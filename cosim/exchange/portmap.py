@@ -469,8 +469,10 @@ class PlantMap:
             if sec == "outputs" and s.variable not in outs:
                 outs.append(s.variable)
         outs += [o for o in extra_outputs if o not in outs]
+        # interface=: the caller's choice over the map's (e.g. a pack wiring needs "me")
+        interface = fmu_kwargs.pop("interface", None) or self.interface
         block = FmuBlock(name, path, inputs=ins, outputs=outs, start=values,
-                         interface=self.interface, **fmu_kwargs)
+                         interface=interface, **fmu_kwargs)
         mp = MappedPlant(self, block)
         mp.initial_applied = applied
         mp.notes = notes

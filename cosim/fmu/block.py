@@ -337,6 +337,13 @@ class FmuBlock(Block):
         self._event_times = list(value)
 
     @property
+    def binding(self) -> FmiBinding | None:
+        """The raw FMI binding of the running instance (None before ``start`` and after
+        ``finish``, and for an isolated FMU), for code that drives the instance itself
+        (e.g. :mod:`cosim.pack.wiring`, which integrates many cell FMUs as one system)."""
+        return self._bind
+
+    @property
     def variable_step(self) -> bool:
         """True if the block can take a communication step of another size than its
         period (Model Exchange always; Co-Simulation when the FMU declares

@@ -9,19 +9,25 @@
 
 #include <math.h>
 
-/* Linear interpolation in a table over the evenly spaced SOC grid SOC_TABLE;
- * SOC is clamped to the table range [0, 1]. */
-static inline double soc_table_lookup(const double *table, double soc) {
+/* Linear interpolation in the tables over the evenly spaced SOC grid SOC_TABLE: the
+ * interval k and the weight w of soc (clamped to the table range [0, 1]); 0 for NaN. */
+static inline int soc_table_position(double soc, double *w) {
     const double step = SOC_TABLE[1] - SOC_TABLE[0];
     double s = soc < SOC_TABLE[0] ? SOC_TABLE[0] : soc;
     int k;
-    double w;
     /* NaN passes both clamps; casting it to int is undefined behaviour */
-    if (isnan(soc)) return NAN;
+    if (isnan(soc)) {
+        *w = NAN;
+        return 0;
+    }
     if (s > SOC_TABLE[TABLE_LEN - 1]) s = SOC_TABLE[TABLE_LEN - 1];
     k = (int)((s - SOC_TABLE[0]) / step);
     if (k > TABLE_LEN - 2) k = TABLE_LEN - 2;
-    w = (s - SOC_TABLE[k]) / step;
+    *w = (s - SOC_TABLE[k]) / step;
+    return k;
+}
+
+static inline double soc_table_value(const double *table, int k, double w) {
     return table[k] + w * (table[k + 1] - table[k]);
 }
 
@@ -56,10 +62,13 @@ typedef struct {
     double der_soc, der_v_c, der_T, der_theta, der_R;
 } CellOutputs;
 
-/* OCV(SOC) and the entropic coefficient mu(SOC) from the cell tables. */
+/* OCV(SOC) and the entropic coefficient mu(SOC) from the cell tables (one position in
+ * the grid for both; NaN for a NaN SOC). */
 static inline void cell_ocv(double soc, double *ocv, double *mu) {
-    *ocv = soc_table_lookup(OCV_TABLE, soc);
-    *mu = soc_table_lookup(MU_TABLE, soc);
+    double w;
+    const int k = soc_table_position(soc, &w);
+    *ocv = soc_table_value(OCV_TABLE, k, w);
+    *mu = soc_table_value(MU_TABLE, k, w);
 }
 
 /* Eqs. (1)-(7) for a cell whose OCV and mu are known (cell_ocv). */

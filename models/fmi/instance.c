@@ -187,7 +187,8 @@ Status instance_do_step(ModelInstance *m, double current_time, double h) {
 #endif
     if (status != ST_OK) return status;
     m->s.time = current_time + h;
-    m->s.dirty = 1;
+    /* the integrator leaves dirty = 1 unless its last evaluation was at the final state
+     * (outputs current); the model does not depend on time */
     status = instance_evaluate(m);
     if (status != ST_OK) return status;
     return model_check_state(m);

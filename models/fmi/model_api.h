@@ -71,7 +71,8 @@ Status model_check_state(ModelInstance *m);
 #if defined(MODEL_OWN_INTEGRATION) && MODEL_OWN_INTEGRATION
 /* Co-Simulation: advance the states over h seconds with inputs held (a model that
  * integrates parts of its state separately, with solver_integrate; otherwise
- * instance_do_step calls solver_integrate_model). */
+ * instance_do_step calls solver_integrate_model). Leaves s.dirty = 1, or 0 when its
+ * outputs are those of the final state already. */
 Status model_integrate(ModelInstance *m, double h);
 #endif
 

@@ -1,0 +1,6 @@
+"""Packs of cells: the arrangement (:mod:`.arrangement`), and the pack assembled from
+cell FMUs by a wiring block (:mod:`.wiring`). The pack plant FMU itself is built from
+``models/pack`` by :func:`cosim.build.build_pack_fmu`."""
+from .arrangement import PackArrangement
+
+__all__ = ["PackArrangement"]
