@@ -298,3 +298,198 @@ def _split_from(a, R, I, bleed, arr, R_bleed):
         x = np.linalg.solve(A, np.concatenate([a[ks], [I]]))
         I_cell[ks], V[g] = x[:Np], x[Np]
     return I_cell, V
+
+
+# ---- thermal coupling ------------------------------------------------------------------------
+def test_thermal_coupling_matches_solve_ivp(pack_fmu):
+    """A coupled 4p3s pack (G = 0.4 W/K between neighbours, heat-capacity and resistance
+    spread, a 3 W fault in cell 6, bleeding, a charge/rest/discharge current) against
+    scipy's DOP853 at rtol 1e-12 of the pack equations written independently in numpy
+    (tests/_pack.py), inputs held over each 10 s step. Bound: what the integrator's
+    error control allows, the sum over the steps of the local error sqrt(5)*rtol*
+    (nominal + |x|) of a state (a cell's RMS error norm <= 1 over its 5 states)."""
+    from scipy.integrate import solve_ivp
+
+    arr = PackArrangement(4, 3)
+    sp = spread(arr, seed=8, heat_capacity=0.1)
+    G, h, t_end = 0.4, 10.0, 1800.0
+    inputs = _bleed_inputs(arr)
+    steps = [h] * int(t_end / h)
+    r = _run_pack(pack_fmu(arr.name, "3.0"), arr, {**sp, "G_neighbour": G, "SOC": 0.4}, steps, inputs)
+    ref = PackReference(arr, sp["capacity_scale"], sp["R0_scale"], sp["heat_capacity_scale"], G)
+    x = ref.initial_state(0.4)
+    atol = 1e-12 * np.repeat([1.0, 0.1, 300.0, 2.5e-4, 0.025], arr.n_cells)
+    xs = []
+    for k in range(len(steps)):
+        u = inputs(k * h)
+        sol = solve_ivp(lambda _t, y: ref.derivatives(y, u["I"], NOMINAL.T_ambient_K, u["f"], u["bleed"]),
+                        (k * h, (k + 1) * h), x, method="DOP853", rtol=1e-12, atol=atol)
+        x = sol.y[:, -1]
+        xs.append(x)
+    xs = np.array(xs).reshape(len(steps), 5, arr.n_cells)
+    rtol = build.CS_SETTINGS["CS_RTOL"]
+    for i, (name, nominal) in enumerate(zip(CELL_STATES[:3], (1.0, 0.1, 300.0))):
+        err = np.abs(r[name] - xs[:, i]).max()
+        bound = len(steps) * np.sqrt(5) * rtol * (nominal + np.abs(xs[:, i]).max())
+        assert err < bound, (name, err, bound)
+    # the coupling matters: without it the fault cell's neighbours stay cooler
+    r0 = _run_pack(pack_fmu(arr.name, "3.0"), arr, {**sp, "G_neighbour": 0.0, "SOC": 0.4}, steps, inputs)
+    near = arr.neighbours(5)
+    assert (r["T"][-1, near] - r0["T"][-1, near]).min() > 0.1
+    assert r0["T"][-1, 5] - r["T"][-1, 5] > 0.5
+
+
+# ---- the pack from cell FMUs ------------------------------------------------------------------
+def _system(block, t_end, arr, bleed=True):
+    s = System(1.0)
+    s.add(Signal("load", lambda t: pack_current(t, arr.n_parallel), "I", unit="A"))
+    s.add(Constant("coolant", T_inf=298.15, units={"T_inf": "K"}))
+    s.add(block)
+    s.connect("load.I", "pack.I")
+    s.connect("coolant.T_inf", "pack.T_inf")
+    inputs = _bleed_inputs(arr)
+    for t in (200.0, 300.0):
+        u = inputs(t)
+        s.at(t, "pack.f", u["f"])
+        if bleed:
+            s.at(t, "pack.bleed", u["bleed"])
+    return s.run(t_end)
+
+
+def _wiring(arr, sp, battery, **kw):
+    cells = [battery_cell_start(*x) for x in zip(sp["capacity_scale"], sp["R0_scale"],
+                                                  sp["heat_capacity_scale"])]
+    return PackWiring("pack", arr, battery, cell_start=cells, soc0=0.4, **kw)
+
+
+@pytest.mark.parametrize("arrangement, G", [("1p12s", 0.3), ("4p3s", 0.4)])
+def test_n_cell_fmus_agree_with_the_pack_fmu(pack_fmu, battery_fmus, arrangement, G):
+    """The pack as 12 Battery.fmu (Model Exchange, integrated together by the wiring
+    block, the split solved from the cells' V_t(I)) against the pack FMU (FMI 3 arrays,
+    Model Exchange, the same integrator settings): spread, coupling, bleeding and a
+    fault; every output within 1e-9 at every step."""
+    arr = PackArrangement.parse(arrangement)
+    sp = spread(arr, seed=6)
+    t_end = 900.0
+    fmu = FmuBlock("pack", pack_fmu(arr.name, "3.0"), interface="me", rtol=1e-12, atol=1e-12,
+                   start={**sp, "SOC": 0.4, "G_neighbour": G})
+    a = _system(fmu, t_end, arr)
+    b = _system(_wiring(arr, sp, battery_fmus["2.0"], G_neighbour=G, rtol=1e-12, atol=1e-12),
+                t_end, arr)
+    for name in ("SOC", "T", "V_t", "I_cell", "I_bleed", "V_group", "V_pack"):
+        d = np.abs(a[f"pack.{name}"] - b[f"pack.{name}"]).max()
+        assert d <= 1e-9, (name, d)
+    assert a["pack.SOC"].shape == (int(t_end) + 1, arr.n_cells)
+    assert np.ptp(a["pack.T"][-1]) > 0.05 and np.ptp(a["pack.SOC"][-1]) > 1e-3
+
+
+def test_series_pack_of_cs_cell_fmus_is_bit_identical_to_the_pack_fmu(pack_fmu, battery_fmus):
+    """1p12s without coupling: the trivial wiring (every Co-Simulation cell FMU carries
+    the pack current) gives the pack FMU's doubles."""
+    arr = PackArrangement(1, 12)
+    sp = spread(arr, seed=9)
+    fmu = FmuBlock("pack", pack_fmu(arr.name, "3.0"), start={**sp, "SOC": 0.4})
+    a = _system(fmu, 1200.0, arr, bleed=False)
+    b = _system(_wiring(arr, sp, battery_fmus["3.0"], interface="cs"), 1200.0, arr, bleed=False)
+    for name in ("SOC", "T", "V_t", "I_cell", "V_group", "V_pack"):
+        assert np.array_equal(a[f"pack.{name}"], b[f"pack.{name}"]), name
+    with pytest.raises(ValueError, match="interface='cs' steps every cell"):
+        _wiring(PackArrangement(2, 6), spread(PackArrangement(2, 6)), battery_fmus["3.0"],
+                interface="cs")
+
+
+class _NonlinearCell:
+    """A stand-in cell for the split: V_t = E - R I - b asinh(I / I0) (a Butler-Volmer
+    overpotential), so that V_t is not affine in I."""
+
+    def __init__(self, E, R, b, I0):
+        self.E, self.R, self.b, self.I0 = E, R, b, I0
+        self.I = 0.0
+        self.n_reads = 0
+        self.n = 0  # no states: only the split is exercised
+
+    def set_current(self, I, t):
+        self.I = I
+
+    def set_current_and_heat(self, I, f, t):
+        self.I = I
+
+    def v_t(self, t):
+        self.n_reads += 1
+        return self.E - self.R * self.I - self.b * np.arcsinh(self.I / self.I0)
+
+
+def test_split_of_nonlinear_cells_converges_to_the_exact_solution():
+    """The wiring's split on cells whose V_t(I) is not affine: the secant (Newton) steps
+    reach equal cell voltages to 1e-12 V, the branch currents add up to the group
+    current, and they agree with scipy's root finder."""
+    from scipy.optimize import fsolve
+
+    arr = PackArrangement(3, 1)
+    cells = [_NonlinearCell(3.30, 0.025, 0.02, 0.5), _NonlinearCell(3.28, 0.030, 0.015, 0.8),
+             _NonlinearCell(3.31, 0.020, 0.03, 0.3)]
+
+    class _W:
+        arrangement = arr
+        name = "pack"
+        I, R_bleed, G_neighbour = 2.5, 33.0, 0.0
+        f = np.zeros(3)
+        bleed = np.array([0.0, 1.0, 0.0])
+        split_tol_V, split_max_iterations = 1e-12, 20
+
+    model = _PackModel(_W(), cells)
+    model.solve(0.0)
+    gb = 1.0 / 33.0
+    V = model.V_group[0]
+    v = np.array([c.v_t(0.0) for c in cells])
+    assert np.abs(v - V).max() <= 1e-12
+    assert abs(model.I_cell.sum() - (2.5 + gb * V)) <= 1e-12
+
+    def residual(z):
+        Ik, Vz = z[:3], z[3]
+        return [*(c.E - c.R * i - c.b * np.arcsinh(i / c.I0) - Vz for c, i in zip(cells, Ik)),
+                Ik.sum() - 2.5 - gb * Vz]
+
+    exact = fsolve(residual, [0.8, 0.8, 0.8, 3.2], xtol=1e-13)
+    assert np.abs(model.I_cell - exact[:3]).max() < 1e-10 and abs(V - exact[3]) < 1e-12
+    assert cells[0].n_reads > 3  # it needed secant steps beyond the affine solve
+
+
+def test_cells_from_another_tool_through_their_port_map(tmp_path):
+    """A 1p3s pack of ThermalEcm2RC cells (pythonfmu; current positive on charge, degC,
+    percent) through its port map: the wiring's canonical signals equal each cell run
+    through the same map in the master, and a charge raises every SOC."""
+    from cosim.exchange.pfmu import build_fmu as build_python_fmu
+    from cosim.exchange.portmap import PlantMap
+
+    root = build.REPO_ROOT / "models" / "foreign" / "ecm2rc"
+    fmu = build_python_fmu(root / "ThermalEcm2RC.py", tmp_path / "ThermalEcm2RC.fmu")
+    pmap = PlantMap.load(root / "ThermalEcm2RC.toml")
+    arr = PackArrangement(1, 3)
+    soc0 = [0.3, 0.35, 0.4]
+    w = PackWiring("pack", arr, fmu, port_map=pmap, soc0=soc0, interface="cs")
+    assert w.units["T"] == "K" and w.inputs == ("I", "T_inf", "f")
+    s = System(1.0)
+    s.add(Signal("load", lambda t: -1.0 if t < 200 else 0.5, "I", unit="A"))
+    s.add(Constant("coolant", T_inf=300.0, units={"T_inf": "K"}))
+    s.add(w)
+    s.connect("load.I", "pack.I")
+    s.connect("coolant.T_inf", "pack.T_inf")
+    s.at(50.0, "pack.f", [0.0, 2.0, 0.0])
+    r = s.run(300.0)
+    for k in range(3):
+        s2 = System(1.0)
+        s2.add(Signal("load", lambda t: -1.0 if t < 200 else 0.5, "I", unit="A"))
+        s2.add(Constant("coolant", T_inf=300.0, units={"T_inf": "K"}))
+        mp = pmap.instantiate(fmu, name="cell", soc0=soc0[k])
+        s2.add(mp.block)
+        mp.connect_input(s2, "load.I", "I")
+        mp.connect_input(s2, "coolant.T_inf", "T_inf")
+        if k == 1:
+            mp.at(s2, 50.0, "f", 2.0)
+        r2 = s2.run(300.0)
+        for sig in ("V_t", "T", "SOC"):
+            assert np.allclose(r[f"pack.{sig}"][:, k], mp.signal(r2, sig), rtol=0, atol=1e-12), (k, sig)
+    assert np.all(r["pack.SOC"][200] > r["pack.SOC"][0] + 0.04)  # 200 s of 1 A charge: +5 % SOC
+    assert np.allclose(r["pack.V_pack"], r["pack.V_t"].sum(axis=1))
+    assert r["pack.T"][-1, 1] > r["pack.T"][-1, 0] + 0.2  # the fault heats cell 2

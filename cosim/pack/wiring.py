@@ -103,15 +103,16 @@ class _Cell:
         real = "Real" if v == 2 else "Float64"
         self.set_fn = f"fmi{v}Set{real}"
         self.get_fn = f"fmi{v}Get{real}"
-        names = [self.set_fn, self.get_fn, f"fmi{v}SetTime", f"fmi{v}SetContinuousStates",
-                 "fmi2GetDerivatives" if v == 2 else "fmi3GetContinuousStateDerivatives",
-                 f"fmi{v}GetContinuousStates", f"fmi{v}GetNominalsOfContinuousStates",
-                 f"fmi{v}CompletedIntegratorStep", f"fmi{v}EnterEventMode",
-                 f"fmi{v}EnterContinuousTimeMode",
-                 "fmi2NewDiscreteStates" if v == 2 else "fmi3UpdateDiscreteStates"]
+        self.deriv_fn = "fmi2GetDerivatives" if v == 2 else "fmi3GetContinuousStateDerivatives"
+        names = [self.set_fn, self.get_fn]
+        if self.block.interface == "me":
+            names += [f"fmi{v}SetTime", f"fmi{v}SetContinuousStates", self.deriv_fn,
+                      f"fmi{v}GetContinuousStates", f"fmi{v}GetNominalsOfContinuousStates",
+                      f"fmi{v}CompletedIntegratorStep", f"fmi{v}EnterEventMode",
+                      f"fmi{v}EnterContinuousTimeMode",
+                      "fmi2NewDiscreteStates" if v == 2 else "fmi3UpdateDiscreteStates"]
         raw = b.bind(names)
         self.raw = raw
-        self.deriv_fn = names[4]
         VR = c_uint if v == 2 else c_uint32
         var = self.block.variables
         pm = self.pmap
@@ -708,7 +709,8 @@ class PackWiring(Block):
             if math.isnan(V_group[g]):  # a series cell: the group voltage is its V_t
                 V_group[g] = vt[arr.n_parallel * g]
         I_bleed = self.bleed * V_group[[arr.group_of(k) for k in range(N)]] / self.R_bleed
-        values = {"V_pack": [float(V_group.sum())], "V_group": V_group, "V_t": vt, "T": T,
+        # the group voltages added in series order (as the pack FMU adds them)
+        values = {"V_pack": [sum(float(v) for v in V_group)], "V_group": V_group, "V_t": vt, "T": T,
                   "SOC": soc, "I_cell": I_cell, "I_bleed": I_bleed}
         out: list[float] = []
         for p in self.outputs:
