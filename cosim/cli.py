@@ -18,7 +18,7 @@ from pathlib import Path
 from . import build
 
 BENCHMARKS = ("bench_plant", "bench_master", "bench_control", "bench_studies", "bench_sweep", "bench_isolation",
-              "bench_controller_fmu", "bench_identify", "bench_stiff")
+              "bench_controller_fmu", "bench_identify", "bench_stiff", "bench_pack")
 
 #: one line per study for ``cosim run --help`` (the keys are cosim.scenarios.STUDIES)
 STUDY_HELP = {
@@ -92,8 +92,12 @@ class _HelpFormatter(argparse.ArgumentDefaultsHelpFormatter, argparse.RawDescrip
 
 
 def _cmd_build(args) -> int:
-    for path in build.build_all(force=args.force):
-        print(path)
+    packs = tuple(build.PACK_ARRANGEMENTS) + tuple(args.pack or ())
+    try:
+        for path in build.build_all(force=args.force, packs=packs):
+            print(path)
+    except ValueError as exc:  # a malformed --pack arrangement
+        raise UsageError(str(exc)) from None
     if args.reference:
         print(build.write_reference())
     return 0
@@ -223,6 +227,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--reference", action="store_true",
                    help="also rewrite the reference result CSV (models/battery/<Id>_ref.csv) "
                         "from the freshly built FMU")
+    p.add_argument("--pack", action="append", metavar="NpNs",
+                   help="also build the pack plant in this arrangement, e.g. 2p6s: Np cells in "
+                        "parallel per group, Ns groups in series -> fmus/Pack-2p6s.fmu, "
+                        "Pack-2p6s-fmi3.fmu; may be repeated (default: only "
+                        f"{', '.join(build.PACK_ARRANGEMENTS)}, which are always built)")
     p.set_defaults(func=_cmd_build)
 
     studies = "\n".join(f"  {name:<16}{STUDY_HELP.get(name, '')}" for name in STUDIES)

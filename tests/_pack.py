@@ -6,8 +6,8 @@ from __future__ import annotations
 import re
 
 import numpy as np
-
 from _plant import Plant
+
 from cosim.cell import NOMINAL
 from cosim.pack import PackArrangement
 

@@ -520,3 +520,38 @@ def test_fast_block_interface_is_what_the_master_uses():
     r = s.run(1.0)
     assert np.allclose(r["r.y"][1:], r.time[1:])  # the output after the step from t - h
     assert r.stop.name == "r.terminateSimulation" and r.stop.time == pytest.approx(0.5)
+
+
+class _Rotate(Block):
+    """A state block with array ports: y(t + dt) = the input vector rotated by one place
+    plus ``bias`` (shape (3,)), and a scalar output s = the sum of the inputs."""
+
+    inputs = ("u", "bias")
+    outputs = ("y", "s")
+    port_shapes = {"u": (3,), "bias": (3,), "y": (3,), "s": ()}
+    port_sizes = {"u": 3, "bias": 3, "y": 3, "s": 1}
+    input_start = [0.0, 0.0, 0.0, 10.0, 20.0, 30.0]  # an unconnected bias keeps these
+
+    def start(self, t0, u):
+        return (0.0, 0.0, 0.0, 0.0)
+
+    def step(self, t, dt, u):
+        assert len(u) == 6
+        return (u[2] + u[3], u[0] + u[4], u[1] + u[5], u[0] + u[1] + u[2])
+
+
+def test_python_blocks_with_array_ports():
+    """A Python block's array ports: one value per slot in u and in the returned outputs,
+    array connections element by element, an event on an array input, input_start."""
+    s = System(1.0)
+    s.add(_Rotate("a"))
+    s.add(_Rotate("b"))
+    s.connect("a.y", "b.u")
+    s.at(0.0, "a.u", [1.0, 2.0, 3.0])
+    s.at(2.0, "b.bias", [0.0, 0.0, 0.0])
+    r = s.run(3.0)
+    assert r["a.y"].shape == (4, 3)
+    assert list(r["a.y"][1]) == [13.0, 21.0, 32.0] and r["a.s"][1] == 6.0
+    assert list(r["b.y"][2]) == [42.0, 33.0, 51.0]  # rotate(13, 21, 32) + (10, 20, 30)
+    assert list(r["b.y"][3]) == [32.0, 13.0, 21.0]  # the bias event at t = 2 s
+    assert r["b.s"][2] == 66.0

@@ -7,15 +7,15 @@ import ctypes
 
 import numpy as np
 import pytest
+from _pack import CELL_STATES, PackPlant, PackReference, pack_current, spread
+from _plant import AGING, Plant, aging_parameters
 from fmpy import extract, read_model_description
 from fmpy.fmi2 import FMU2Model
 from fmpy.fmi3 import FMU3Model
 from fmpy.validation import validate_fmu
 
-from _pack import CELL_STATES, PackPlant, PackReference, pack_current, spread
-from _plant import AGING, Plant, aging_parameters
 from cosim import build
-from cosim.blocks import Block, Constant, Signal
+from cosim.blocks import Constant, Signal
 from cosim.cell import NOMINAL
 from cosim.fmu import FmuBlock
 from cosim.master import System
@@ -132,7 +132,7 @@ def test_1p12s_cells_are_bit_identical_to_battery_fmu(pack_fmu, battery_fmus, ve
 def _me_instance(path, version, start):
     md = read_model_description(str(path))
     unzip = extract(str(path))
-    kw = dict(guid=md.guid, unzipDirectory=unzip, modelIdentifier=md.modelExchange.modelIdentifier)
+    kw = {"guid": md.guid, "unzipDirectory": unzip, "modelIdentifier": md.modelExchange.modelIdentifier}
     fmu = (FMU2Model if version == "2.0" else FMU3Model)(**kw)
     fmu.instantiate()
     if version == "2.0":
@@ -322,8 +322,11 @@ def test_thermal_coupling_matches_solve_ivp(pack_fmu):
     xs = []
     for k in range(len(steps)):
         u = inputs(k * h)
-        sol = solve_ivp(lambda _t, y: ref.derivatives(y, u["I"], NOMINAL.T_ambient_K, u["f"], u["bleed"]),
-                        (k * h, (k + 1) * h), x, method="DOP853", rtol=1e-12, atol=atol)
+
+        def rhs(_t, y, u=u):
+            return ref.derivatives(y, u["I"], NOMINAL.T_ambient_K, u["f"], u["bleed"])
+
+        sol = solve_ivp(rhs, (k * h, (k + 1) * h), x, method="DOP853", rtol=1e-12, atol=atol)
         x = sol.y[:, -1]
         xs.append(x)
     xs = np.array(xs).reshape(len(steps), 5, arr.n_cells)

@@ -42,7 +42,7 @@ class PackArrangement:
                 raise ValueError(f"PackArrangement: {name} must be a positive integer, got {value!r}")
 
     @classmethod
-    def parse(cls, text: "str | PackArrangement") -> "PackArrangement":
+    def parse(cls, text: str | PackArrangement) -> PackArrangement:
         """From the usual name, e.g. "4p24s" (also "4P24S")."""
         if isinstance(text, PackArrangement):
             return text

@@ -42,10 +42,12 @@ ME only, ``I_bleed`` [A] (per cell).
 from __future__ import annotations
 
 import ctypes
+import logging
 import math
 import os
+from collections.abc import Mapping, Sequence
 from ctypes import POINTER, c_bool, c_double, c_size_t, c_uint, c_uint32, c_void_p
-from typing import Any, Mapping, Sequence
+from typing import Any
 
 import numpy as np
 
@@ -53,7 +55,9 @@ from ..blocks import Block
 from ..errors import FmuError
 from .arrangement import PackArrangement
 
-__all__ = ["PackWiring", "battery_cell_start", "BATTERY_PORT_MAP"]
+__all__ = ["BATTERY_PORT_MAP", "PackWiring", "battery_cell_start"]
+
+log = logging.getLogger("cosim.pack")
 
 #: the port map of this project's Battery.fmu: its names, units and sign are canonical
 BATTERY_PORT_MAP = {
@@ -221,7 +225,7 @@ class _PackModel:
 
     version = 3
 
-    def __init__(self, wiring: "PackWiring", cells: list[_Cell]):
+    def __init__(self, wiring: PackWiring, cells: list[_Cell]):
         self.w = wiring
         self.arr = wiring.arrangement
         self.cells = cells
@@ -402,7 +406,7 @@ class _PackModel:
         (fault + conduction from its neighbours) for the states the cells hold now."""
         if self.solved:
             return
-        w, arr, cells = self.w, self.arr, self.cells
+        w, cells = self.w, self.cells
         I = w.I
         heat = [float(x) for x in w.f]
         G = w.G_neighbour
@@ -718,10 +722,11 @@ class PackWiring(Block):
         return out
 
     def finish(self) -> None:
+        """Finish every cell FMU; safe after errors and more than once."""
         for c in self.cells:
             try:
                 c.block.finish()
-            except Exception:  # noqa: BLE001 - free every cell
-                pass
+            except Exception as e:  # noqa: BLE001 - free the other cells too
+                log.warning("%s: finishing %s failed: %s", self.name, c.name, e)
         self._me = None
         self._model = None
