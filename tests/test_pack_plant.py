@@ -10,6 +10,7 @@ import pytest
 from _pack import CELL_STATES, PackPlant, PackReference, pack_current, spread
 from _plant import AGING, Plant, aging_parameters
 from fmpy import extract, read_model_description
+from fmpy.fmi1 import FMICallException
 from fmpy.fmi2 import FMU2Model
 from fmpy.fmi3 import FMU3Model
 from fmpy.validation import validate_fmu
@@ -496,3 +497,75 @@ def test_cells_from_another_tool_through_their_port_map(tmp_path):
     assert np.all(r["pack.SOC"][200] > r["pack.SOC"][0] + 0.04)  # 200 s of 1 A charge: +5 % SOC
     assert np.allclose(r["pack.V_pack"], r["pack.V_t"].sum(axis=1))
     assert r["pack.T"][-1, 1] > r["pack.T"][-1, 0] + 0.2  # the fault heats cell 2
+
+
+# ---- FMU state and errors ------------------------------------------------------------------
+@pytest.mark.parametrize("version", VERSIONS)
+def test_saved_state_continues_bit_identically(pack_fmu, version):
+    """Get/set and serialize the FMU state of a 4p3s pack mid-run (every group's carried
+    integrator step included): the continued runs equal the uninterrupted one."""
+    arr = PackArrangement(4, 3)
+    p = PackPlant(pack_fmu(arr.name, version), arr, {**spread(arr, seed=12), "SOC": 0.5})
+    try:
+        t = 0.0
+        for _ in range(120):
+            p.put(I=pack_current(t, 4))
+            p.step(t, 7.0)
+            t += 7.0
+        state = p.fmu.getFMUState() if version == "3.0" else p.fmu.getFMUstate()
+        ser = (p.fmu.serializeFMUState(state) if version == "3.0" else p.fmu.serializeFMUstate(state))
+
+        def continued(t0):
+            t, out = t0, []
+            for _ in range(60):
+                p.put(I=pack_current(t, 4))
+                p.step(t, 7.0)
+                t += 7.0
+                out.append(np.concatenate([p.take(x) for x in ("SOC", "T", "V_t", "I_cell")]))
+            return np.array(out)
+
+        a = continued(t)
+        (p.fmu.setFMUState if version == "3.0" else p.fmu.setFMUstate)(state)
+        b = continued(t)
+        restored = (p.fmu.deserializeFMUState(ser) if version == "3.0" else p.fmu.deSerializeFMUstate(ser))
+        (p.fmu.setFMUState if version == "3.0" else p.fmu.setFMUstate)(restored)
+        c = continued(t)
+    finally:
+        p.close()
+    assert a.tobytes() == b.tobytes() == c.tobytes()
+
+
+def test_errors_name_the_cell(pack_fmu):
+    """An over-charged cell, a bleed switch out of range and a zero resistance in a
+    parallel group are refused with a message naming the cell (and its group)."""
+    arr = PackArrangement(4, 3)
+    soc = np.full(arr.n_cells, 0.9)
+    soc[6] = 0.99
+    p = PackPlant(pack_fmu(arr.name, "3.0"), arr, {"SOC": soc})
+    try:
+        with pytest.raises(FMICallException):
+            for k in range(100):
+                p.put(I=-8.0)
+                p.step(10.0 * k, 10.0)
+        assert any("SOC[7]" in m and "cell 7 (group 2) is over-charged" in m for _, m in p.messages)
+    finally:
+        p.close()
+    p = PackPlant(pack_fmu(arr.name, "3.0"), arr, {})
+    try:
+        bleed = np.zeros(arr.n_cells)
+        bleed[2] = 1.5
+        with pytest.raises(FMICallException):
+            p.put(bleed=bleed)
+            p.step(0.0, 1.0)
+        assert any("bleed[3] = 1.5" in m and "[0, 1]" in m for _, m in p.messages)
+    finally:
+        p.close()
+    r0 = np.ones(arr.n_cells)
+    r0[4] = 0.0
+    p = PackPlant(pack_fmu(arr.name, "3.0"), arr, instantiate_only=True)
+    try:
+        with pytest.raises(FMICallException):
+            p.initialize({"R0_scale": r0})
+        assert any("R[5] = 0 Ohm" in m and "parallel group" in m for _, m in p.messages)
+    finally:
+        p.close()
