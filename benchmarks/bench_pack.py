@@ -6,6 +6,8 @@ several interleaved rounds, so a burst of load on a shared machine hits all alik
   pack FMU (FMI 3 arrays, Co-Simulation, no thermal coupling) and a current source,
   the ports a pack charger uses (inputs I, f, bleed; outputs V_t, T, SOC, V_pack)
   recorded at every step;
+* ``pack_plant_cell_steps_per_cpu_s``: the same per second of CPU time (what the loop
+  costs when it has a core to itself: a shared machine's load inflates the wall time);
 * ``pack_plant_all_ports_cell_steps_per_s``: the same with every port of the FMU
   (all nine per-cell outputs and all inputs) recorded;
 * ``pack_plant_coupled_cell_steps_per_s``: the charger's ports, with thermal coupling
@@ -111,17 +113,20 @@ class _RawLoop:
         shutil.rmtree(self.unzip, ignore_errors=True)
 
 
-def _interleaved(loops: dict, n: int, rounds: int) -> dict:
-    """Best mean seconds per step of each loop (they take turns in every round)."""
+def _interleaved(loops: dict, n: int, rounds: int) -> tuple[dict, dict]:
+    """Best mean wall and CPU seconds per step of each loop (they take turns in every
+    round). The CPU time leaves out the time the process waited for a core."""
     best = dict.fromkeys(loops, float("inf"))
+    best_cpu = dict.fromkeys(loops, float("inf"))
     for fn in loops.values():
         fn(min(n, 200))  # warm up
     for _ in range(rounds):
         for name, fn in loops.items():
-            t0 = time.perf_counter()
+            t0, c0 = time.perf_counter(), time.process_time()
             fn(n)
             best[name] = min(best[name], (time.perf_counter() - t0) / n)
-    return best
+            best_cpu[name] = min(best_cpu[name], (time.process_time() - c0) / n)
+    return best, best_cpu
 
 
 def run(print_fn=print, n_steps: int = 3000, rounds: int = 5) -> dict:
@@ -140,13 +145,14 @@ def run(print_fn=print, n_steps: int = 3000, rounds: int = 5) -> dict:
         "cell": _MasterLoop(cell, {"inputs": ("I", "f"), "outputs": ("V_t", "T", "SOC")}, n_parallel=1),
     }
     try:
-        best = _interleaved(loops, n_steps, rounds)
+        best, cpu = _interleaved(loops, n_steps, rounds)
     finally:
         for loop in loops.values():
             loop.close()
     n = arr.n_cells
     out = {
         "pack_plant_cell_steps_per_s": n / best["pack"],
+        "pack_plant_cell_steps_per_cpu_s": n / cpu["pack"],
         "pack_plant_all_ports_cell_steps_per_s": n / best["all"],
         "pack_plant_coupled_cell_steps_per_s": n / best["coupled"],
         "pack_plant_step_us": best["pack"] * 1e6,
@@ -154,7 +160,8 @@ def run(print_fn=print, n_steps: int = 3000, rounds: int = 5) -> dict:
         "cell_plant_step_us": best["cell"] * 1e6,
         "pack_plant_vs_cells_ratio": best["pack"] / (n * best["cell"]),
     }
-    units = {k: ("us" if k.endswith("_us") else "1/s" if k.endswith("_per_s") else "") for k in out}
+    units = {k: ("us" if k.endswith("_us") else "1/s" if "_per_" in k and k.endswith("s") else "")
+             for k in out}
     for k, v in out.items():
         print_fn(f"{k}: {v:.4g} {units[k]}".rstrip())
     return out
