@@ -144,18 +144,22 @@ static Status evaluate_group(ModelInstance *m, int g, int coupled) {
     } else {
         /* V = a_j - R_j I_j, sum_j I_j = I + gb V: with G_j = 1/R_j, Gs = sum G_j and the
          * conductance-weighted mean abar = sum G_j a_j / Gs, V = abar - dv with
-         * dv = (I + gb abar)/(Gs + gb), I_j = G_j ((a_j - abar) + dv). The centred form
-         * keeps the branch currents accurate to rounding of the (small) differences. */
-        double G[N_PARALLEL], gs = 0.0, abar = 0.0, dv;
+         * dv = (I + gb abar)/(Gs + gb), I_j = G_j ((a_j - abar) + dv). The differences
+         * are taken from the first branch, d_j = a_j - a_0 (exact: the a_j are close),
+         * and dbar = abar - a_0, so that sum_j G_j (d_j - dbar) vanishes to the
+         * rounding of millivolts, not volts: the branch currents add up to the group
+         * current to a few ulps whatever the number of branches. */
+        double G[N_PARALLEL], gs = 0.0, dbar = 0.0, abar, dv;
         for (j = 0; j < N_PARALLEL; ++j) {
             G[j] = 1.0 / A(R, k0 + j);
             gs += G[j];
-            abar += G[j] * a[j];
+            dbar += G[j] * (a[j] - a[0]);
         }
-        abar /= gs;
+        dbar /= gs;
+        abar = a[0] + dbar;
         dv = (I + gb * abar) / (gs + gb);
         v_group = abar - dv;
-        for (j = 0; j < N_PARALLEL; ++j) I_cell[j] = G[j] * ((a[j] - abar) + dv);
+        for (j = 0; j < N_PARALLEL; ++j) I_cell[j] = G[j] * (((a[j] - a[0]) - dbar) + dv);
     }
 
     cell_parameters(m, &p);
