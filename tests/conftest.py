@@ -20,3 +20,19 @@ def battery_fmu(battery_fmus):
 def battery_fmu3(battery_fmus):
     """Path of the FMI 3.0 plant FMU (Co-Simulation + Model Exchange)."""
     return battery_fmus["3.0"]
+
+
+@pytest.fixture(scope="session")
+def own_fmus():
+    """Folder of the project's own conformance FMUs (fmi2/, fmi3/), built once per session."""
+    from tests.corpus.shared import own_fmus as build_own
+
+    return build_own()
+
+
+@pytest.fixture(scope="session")
+def c_host():
+    """Path of the project's C host (cosim-host), built if missing or stale."""
+    from tests.corpus.shared import host
+
+    return host()

@@ -26,7 +26,6 @@ from __future__ import annotations
 
 import io
 import math
-import os
 import re
 import zipfile
 from pathlib import Path
@@ -41,17 +40,13 @@ from cosim.fmu import FmuBlock
 from cosim.master import System
 from cosim.ports import PortMap
 from cosim.recorder import read_csv
+from tests.corpus.shared import corpus
 
-ROOT = Path(__file__).resolve().parents[1]
-SHARED = Path(os.environ.get("COSIM_SHARED", ROOT.parent / "shared"))
-CORPUS = SHARED / "corpus"
-SSP = CORPUS / "ssp"
-ARCHIVES = ["LinearTransformation", "dcmotor", "import_export_parameters1", "pwmtest",
-            "toplevelparameter2"]
 
-pytestmark = pytest.mark.skipif(
-    not all((SSP / f"{n}.ssp").is_file() for n in ARCHIVES),
-    reason=f"the SSP corpus is not at {SSP} (set COSIM_SHARED to the folder holding corpus/)")
+
+def ssp(name: str) -> Path:
+    """An SSP archive of the shared corpus (the test skips when it is not there)."""
+    return corpus("ssp", f"{name}.ssp")
 
 
 def _extract(archive: Path, member: str, dest: Path) -> Path:
@@ -84,7 +79,7 @@ def _derived(tmp_path: Path, source: Path, name: str, edit, extra: dict | None =
 
 # ---- the corpus ---------------------------------------------------------------------------
 def test_linear_transformation(tmp_path):
-    arc = SSP / "LinearTransformation.ssp"
+    arc = ssp("LinearTransformation")
     s = read_ssp(arc)
     assert s.version == "2.0" and s.stop_time == 1.0
     r = run_ssp(arc)
@@ -102,7 +97,7 @@ def test_linear_transformation(tmp_path):
 
 @pytest.fixture(scope="module")
 def dcmotor():
-    return run_ssp(SSP / "dcmotor.ssp", t_end=10.0, step=1e-3)
+    return run_ssp(ssp("dcmotor"), t_end=10.0, step=1e-3)
 
 
 def test_dcmotor_speed(dcmotor):
@@ -119,7 +114,7 @@ def test_dcmotor_speed(dcmotor):
 
 
 def test_dcmotor_equals_the_hand_wired_system(dcmotor, tmp_path):
-    arc = SSP / "dcmotor.ssp"
+    arc = ssp("dcmotor")
     s = System(1e-3)
     s.add(FmuBlock("edrive_mass", _extract(arc, "resources/edrive_mass.fmu", tmp_path), interface="me",
                    inputs=["M_A", "M_B"], outputs=["phiB", "wB", "wA", "phiA"],
@@ -144,7 +139,7 @@ def test_dcmotor_equals_the_hand_wired_system(dcmotor, tmp_path):
 
 
 def test_toplevelparameter2_system_bindings_win(tmp_path):
-    arc = SSP / "toplevelparameter2.ssp"
+    arc = ssp("toplevelparameter2")
     # the component binds k1 = 10, k2 = 20; its system binds addP.k1 = -200, addP.k2 = -400
     assert read_ssp(arc).component("addP").parameters == {"k1": -200.0, "k2": -400.0}
     ev = [(0.5, "root.addP.u1", 1.0), (0.5, "root.addP.u2", 1.0)]
@@ -163,7 +158,7 @@ def test_toplevelparameter2_system_bindings_win(tmp_path):
 
 
 def test_import_export_parameters1_applies_the_ssv(tmp_path):
-    arc = SSP / "import_export_parameters1.ssp"
+    arc = ssp("import_export_parameters1")
     s = read_ssp(arc)
     assert s.component("addP").parameters == {"k1": 30.0, "k2": -1.0, "u1": -20.0}
     assert s.component("addI").parameters == {"k2": 20.0}
@@ -184,7 +179,7 @@ def test_import_export_parameters1_applies_the_ssv(tmp_path):
 @pytest.fixture(scope="module")
 def pwm():
     msgs: list[str] = []
-    r = run_ssp(SSP / "pwmtest.ssp", report=msgs.append, record=["Root.SCSystem.circuit.inductor.i"])
+    r = run_ssp(ssp("pwmtest"), report=msgs.append, record=["Root.SCSystem.circuit.inductor.i"])
     return r, msgs
 
 
@@ -216,7 +211,7 @@ def test_pwmtest_compiles_its_fmus_and_runs(pwm):
 
 def test_pwmtest_equals_the_hand_wired_system(pwm, tmp_path):
     r, _ = pwm
-    arc = SSP / "pwmtest.ssp"
+    arc = ssp("pwmtest")
     # the compiled copies run_ssp used (cached by content): same FMUs, same binaries
     from fmpy import read_model_description
     fmus = {}
@@ -242,7 +237,7 @@ def test_pwmtest_equals_the_hand_wired_system(pwm, tmp_path):
 
 def test_cli_run_ssp_csv_has_hierarchical_columns(pwm, tmp_path, capsys):
     out = tmp_path / "pwm.csv"
-    rc = main(["run-ssp", str(SSP / "pwmtest.ssp"), "--csv", str(out),
+    rc = main(["run-ssp", str(ssp("pwmtest")), "--csv", str(out),
                "--record", "Root.SCSystem.circuit.inductor.i"])
     assert rc == 0
     csv = read_csv(out)
@@ -258,7 +253,7 @@ def test_cli_run_ssp_csv_has_hierarchical_columns(pwm, tmp_path, capsys):
 
 def test_cli_run_ssp_step_and_stop_time(tmp_path):
     out = tmp_path / "dc.csv"
-    assert main(["run-ssp", str(SSP / "dcmotor.ssp"), "--step", "0.01", "--stop-time", "2",
+    assert main(["run-ssp", str(ssp("dcmotor")), "--step", "0.01", "--stop-time", "2",
                  "--csv", str(out)]) == 0
     csv = read_csv(out)
     assert len(csv) == 201 and csv["time"][-1] == pytest.approx(2.0)
@@ -290,13 +285,13 @@ def test_unit_conversion_then_linear_transformation(tmp_path):
             return x
         return f
 
-    conv = _derived(tmp_path, SSP / "LinearTransformation.ssp", "conv", edit("false"))
+    conv = _derived(tmp_path, ssp("LinearTransformation"), "conv", edit("false"))
     (_, _, pm), = read_ssp(conv).connections
     assert pm.gain == pytest.approx(2e-3) and pm.offset == 3.0
     r = run_ssp(conv)
     assert r.final("default.Gain1.y") == 1000.0  # k = 1
     assert r.final("default.Add1.u1") == pytest.approx(2.0 * 1.0 + 3.0)
-    raw = run_ssp(_derived(tmp_path, SSP / "LinearTransformation.ssp", "raw", edit("true")))
+    raw = run_ssp(_derived(tmp_path, ssp("LinearTransformation"), "raw", edit("true")))
     assert raw.final("default.Add1.u1") == 2.0 * 1000.0 + 3.0
 
 
@@ -349,7 +344,7 @@ def _real(name, value, unit=None):
 
 def _with_addp(tmp_path, name, ssd: str, extra: dict | None = None) -> Path:
     out = tmp_path / f"{name}.ssp"
-    with zipfile.ZipFile(SSP / "toplevelparameter2.ssp") as zin, zipfile.ZipFile(out, "w") as z:
+    with zipfile.ZipFile(ssp("toplevelparameter2")) as zin, zipfile.ZipFile(out, "w") as z:
         z.writestr("SystemStructure.ssd", ssd)
         z.writestr("resources/0001_addP.fmu", zin.read("resources/0001_addP.fmu"))
         for n, data in (extra or {}).items():
@@ -396,17 +391,18 @@ def test_parameter_precedence_files_mappings_prefix_units(tmp_path):
     assert r.final("root.sub.v") == pytest.approx(2.0)
 
 
-def test_typed_connectors(tmp_path):
-    """Integer, Boolean and Enumeration connectors (Reference FMU Feedthrough): values by
-    binding (an Enumeration by item name) and across connections, dtypes kept."""
-    ft = CORPUS / "reference-fmus" / "fmi2" / "Feedthrough.fmu"
+def test_typed_connectors(tmp_path, own_fmus):
+    """Integer, Boolean and Enumeration connectors (the project's FMI 2 Feedthrough test
+    FMU, models/testfmus/feedthrough): values by binding (an Enumeration by item name) and
+    across connections, dtypes kept."""
+    ft = own_fmus / "fmi2" / "Feedthrough.fmu"
     conns = "".join(f'<ssd:Connector name="{n}_{k}" kind="{k}"><ssc:{t}{a}/></ssd:Connector>'
                     for n, t, a in [("Int32", "Integer", ""), ("Boolean", "Boolean", ""),
-                                    ("Enumeration", "Enumeration", ' name="Option"')]
+                                    ("Enumeration", "Enumeration", ' name="Choice"')]
                     for k in ("input", "output"))
     binding = _inline('<ssv:Parameter name="Int32_input"><ssv:Integer value="7"/></ssv:Parameter>'
                       '<ssv:Parameter name="Boolean_input"><ssv:Boolean value="true"/></ssv:Parameter>'
-                      '<ssv:Parameter name="Enumeration_input"><ssv:Enumeration value="Option 2"/>'
+                      '<ssv:Parameter name="Enumeration_input"><ssv:Enumeration value="second"/>'
                       '</ssv:Parameter>')
     links = "".join(f'<ssd:Connection startElement="a" startConnector="{n}_output" endElement="b" '
                     f'endConnector="{n}_input"/>' for n in ("Int32", "Boolean", "Enumeration"))
@@ -433,7 +429,7 @@ def test_typed_connectors(tmp_path):
     assert r["Top.b.Int32_output"].dtype == np.int64 and r["Top.b.Boolean_output"].dtype == np.bool_
     assert list(r["Top.b.Int32_output"]) == [7, 7, 7]
     assert bool(r.final("Top.b.Boolean_output")) is True
-    assert r.final("Top.b.Enumeration_output") == 2  # "Option 2"
+    assert r.final("Top.b.Enumeration_output") == 2  # "second"
     # a String connection cannot be a port: refused with the connector's line
     bad = ssd.replace('</ssd:Connectors>\n    </ssd:Component>',
                       '<ssd:Connector name="String_input" kind="input"><ssc:String/></ssd:Connector>'
@@ -474,7 +470,7 @@ def _line_of(text: str, needle: str) -> int:
      r"<ssd:Connector>: component 'default\.Add1': the FMU resources/Add\.fmu has no variable 'k9'"),
 ])
 def test_unsupported_is_refused_with_file_line_element(tmp_path, what, edit, message):
-    arc = _derived(tmp_path, SSP / "LinearTransformation.ssp", what.replace(" ", "_"), edit)
+    arc = _derived(tmp_path, ssp("LinearTransformation"), what.replace(" ", "_"), edit)
     with pytest.raises(SspError, match=message) as e:
         read_ssp(arc)
     assert re.search(r"\.ssp!SystemStructure\.ssd:\d+: ", str(e.value)), str(e.value)
@@ -485,7 +481,7 @@ def test_unsupported_is_refused_with_file_line_element(tmp_path, what, edit, mes
 
 
 def test_fmu_without_binary_or_sources_is_refused(tmp_path):
-    arc = SSP / "LinearTransformation.ssp"
+    arc = ssp("LinearTransformation")
     with zipfile.ZipFile(arc) as z:
         gain = z.read("resources/Gain.fmu")
     stripped = tmp_path / "Gain.fmu"
@@ -505,7 +501,7 @@ def test_fmu_without_binary_or_sources_is_refused(tmp_path):
 
 def test_fmu_whose_sources_do_not_compile_is_refused(tmp_path, monkeypatch):
     monkeypatch.setenv("COSIM_CACHE", str(tmp_path / "cache"))
-    arc = SSP / "pwmtest.ssp"
+    arc = ssp("pwmtest")
     with zipfile.ZipFile(arc) as z:
         circuit = z.read("resources/0004_circuit.fmu")
     broken = io.BytesIO()
@@ -541,7 +537,7 @@ def test_each_version_is_validated_with_its_own_schema():
     from cosim.exchange.ssp import schema
 
     def ssd_of(version):
-        src = SSP / "LinearTransformation.ssp"
+        src = ssp("LinearTransformation")
         with zipfile.ZipFile(src) as z:
             root = etree.fromstring(z.read("SystemStructure.ssd"))
         root.set("version", version)
@@ -572,7 +568,7 @@ def test_a_system_connector_without_unit_carries_the_unit_of_its_source(tmp_path
 
 
 def test_an_invalid_parameter_file_is_refused_with_its_line(tmp_path):
-    src = SSP / "import_export_parameters1.ssp"
+    src = ssp("import_export_parameters1")
     name = "resources/import_export_parameters.ssv"
     out = tmp_path / "badssv.ssp"
     with zipfile.ZipFile(src) as zin, zipfile.ZipFile(out, "w") as zout:

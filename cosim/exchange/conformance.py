@@ -7,14 +7,18 @@ step: 500 output intervals) in
 
 * this project's master (:class:`cosim.fmu.FmuBlock` in a :class:`cosim.master.System`),
 * fmpy (``simulate_fmu``; ME with CVode at ``rtol`` 1e-9), the reference,
+* this project's C host ``cosim-host`` (:mod:`cosim.fmu.host`, ``models/host``; ME with
+  its Dormand-Prince 5(4) at ``rtol`` 1e-9), by default when it is built (``cosim build``),
 * optionally the Reference FMUs' C importer ``fmusim`` (``--fmusim PATH``; ME with its
   CVode at the same tolerance),
 
 and the outputs are compared at the common output times. The *max relative difference*
 is, over all outputs, ``max_t |ours - ref| / max_t max(|ours|, |ref|)`` (0 when both are
-identically zero). For ME, where fmpy's result is the less accurate one, a reference
-known to be tighter is used and named in the ``reference`` column: the closed form for
-``Dahlquist`` (x = exp(-k t)), else fmpy's CVode at rtol 1e-12.
+identically zero). For ME, where the difference is more than the master's tolerance
+explains (above ``min(limit_me, 10 me_rtol)``), fmpy's result may be the less accurate
+one: a reference known to be tighter is tried, and if it is closer it is used and named
+in the ``reference`` column: the closed form for ``Dahlquist`` (x = exp(-k t)), else
+fmpy's CVode at rtol 1e-12.
 
 Each run is a job in a separate worker process with a budget of ``budget`` seconds of
 CPU time (and 20 times that plus 10 s of wall time): an FMU that hangs, crashes its process or is
@@ -25,7 +29,8 @@ Columns: ``fmu`` (path below DIR), ``tool`` (generationTool), ``fmi``, ``interfa
 ``ran`` ("yes", "stopped at T s" for a termination requested by the FMU, "refused: ...",
 "error: ...", "timeout"), ``fmpy`` (the same for fmpy), ``max_rel_diff``, ``reference``,
 ``events`` (ME: events the master handled), ``fmusim_max_rel_diff``, ``wall_s`` (the
-master's run), ``fmpy_wall_s``.
+master's run), ``fmpy_wall_s``, ``host`` (the C host's run, like ``ran``),
+``host_max_rel_diff`` (the master against the C host), ``host_wall_s``.
 """
 from __future__ import annotations
 
@@ -48,7 +53,8 @@ __all__ = ["ConformanceRow", "run_conformance", "write_csv", "format_table", "ex
            "main"]
 
 COLUMNS = ("fmu", "tool", "fmi", "interface", "ran", "fmpy", "max_rel_diff", "reference",
-           "events", "fmusim_max_rel_diff", "wall_s", "fmpy_wall_s")
+           "events", "fmusim_max_rel_diff", "wall_s", "fmpy_wall_s", "host", "host_max_rel_diff",
+           "host_wall_s")
 
 
 @dataclass
@@ -65,6 +71,9 @@ class ConformanceRow:
     fmusim_max_rel_diff: float | None = None
     wall_s: float | None = None
     fmpy_wall_s: float | None = None
+    host: str = ""
+    host_max_rel_diff: float | None = None
+    host_wall_s: float | None = None
     #: not in the table: event times [s] (ME), the last time reached [s], per-output diffs
     event_times: list[float] = field(default_factory=list)
     t_end: float | None = None
@@ -185,6 +194,43 @@ def _job_fmusim(exe: str, path: str, interface: str, t0: float, t1: float, h: fl
         return dict(read_fmusim_csv(out, shapes), status="yes", wall=wall)
 
 
+def _job_host(exe: str, path: str, interface: str, t0: float, t1: float, h: float, rtol: float,
+              budget: float):
+    """The FMU in the C host (its own process, CPU-limited to ``budget`` like the others)."""
+    from cosim.fmu import host
+
+    def limits():
+        _die_with_parent()
+        try:
+            import resource
+            resource.setrlimit(resource.RLIMIT_CPU, (int(math.ceil(budget)), resource.RLIM_INFINITY))
+        except (ImportError, ValueError, OSError):
+            pass  # the worker's wall-time limit still holds
+
+    with tempfile.TemporaryDirectory(prefix="cosim_host_") as d:
+        out = os.path.join(d, "out.csv")
+        try:
+            folder = host.extract(path, os.path.join(d, "fmu"))
+        except Exception as e:  # noqa: BLE001 - a refusal is a result
+            return {"status": f"refused: {e}"}
+        cmd = host.host_command(exe, folder, interface=interface, start_time=t0, stop_time=t1, step=h,
+                                tolerance=rtol if interface == "me" else None, output_file=out)
+        w = time.perf_counter()
+        p = subprocess.run(cmd, capture_output=True, text=True, preexec_fn=limits)
+        wall = time.perf_counter() - w
+        if p.returncode == -getattr(signal, "SIGXCPU", 24):
+            return {"status": f"timeout (more than {budget:g} s of CPU time)", "wall": wall}
+        if p.returncode != 0 or not os.path.exists(out):
+            return {"status": f"error: exit {p.returncode}: {p.stderr.strip()[-300:]}", "wall": wall}
+        res = host.read_output(out)
+        status = "yes"
+        marker = "the FMU ended the simulation at t = "
+        if marker in p.stderr:
+            status = f"stopped at {float(p.stderr.split(marker)[-1].split()[0]):.9g} s"
+        values = {n: np.asarray(res[n], dtype=float) for n in res.dtype.names[1:] if res[n].dtype != object}
+        return {"status": status, "wall": wall, "time": np.asarray(res["time"], dtype=float), "values": values}
+
+
 def read_fmusim_csv(path, shapes: dict[str, tuple] | None = None) -> dict:
     """fmusim's CSV: a header of quoted names, first column time; an FMI 3 array is one
     cell of space-separated values (row-major; ``shapes`` names its dimensions), a
@@ -217,7 +263,7 @@ def _worker_loop(conn):
     # FMU messages are not what the table reports
     import logging
     logging.getLogger("cosim.fmu").setLevel(logging.CRITICAL)
-    jobs = {"master": _job_master, "fmpy": _job_fmpy, "fmusim": _job_fmusim}
+    jobs = {"master": _job_master, "fmpy": _job_fmpy, "fmusim": _job_fmusim, "host": _job_host}
     try:
         import resource
     except ImportError:  # not POSIX: the parent's wall-time limit alone
@@ -332,10 +378,11 @@ def _dahlquist_reference(ours: dict, md) -> dict | None:
 
 
 # ---- the runner ---------------------------------------------------------------------------------------
-def run_conformance(folder, *, fmusim: str | None = None, budget: float = 30.0,
+def run_conformance(folder, *, fmusim: str | None = None, host: str | None = None, budget: float = 30.0,
                     me_rtol: float = 1e-8, ref_rtol: float = 1e-9, limit_me: float = 1e-4,
                     progress=None) -> list[ConformanceRow]:
-    """Run every FMU below ``folder`` (see the module docstring); returns the rows."""
+    """Run every FMU below ``folder`` (see the module docstring); returns the rows.
+    ``host``: the C host's executable (:func:`cosim.fmu.host.build_host`), or None."""
     from cosim import archive
 
     root = Path(folder)
@@ -362,6 +409,7 @@ def run_conformance(folder, *, fmusim: str | None = None, budget: float = 30.0,
                 res = worker.run("master", (str(path), "cs", t0, t1, h, me_rtol), budget)
                 row.ran = res["status"]
                 row.fmpy = "-"
+                row.host = "-"
                 rows.append(row)
                 continue
             for iface in ifaces:
@@ -378,7 +426,7 @@ def run_conformance(folder, *, fmusim: str | None = None, budget: float = 30.0,
                     row.events = str(len(row.event_times)) + (f" ({', '.join(parts)})" if parts else "")
                 row.max_rel_diff, row.diffs = compare(ours, ref, h)
                 row.reference = f"fmpy {'CVode rtol ' + format(ref_rtol, 'g') if iface == 'me' else 'CS'}"
-                if iface == "me" and (row.max_rel_diff is None or row.max_rel_diff > limit_me) \
+                if iface == "me" and (row.max_rel_diff is None or row.max_rel_diff > min(limit_me, 10 * me_rtol)) \
                         and "time" in ours:
                     tight = _dahlquist_reference(ours, md)
                     label = "closed form"
@@ -392,6 +440,11 @@ def run_conformance(folder, *, fmusim: str | None = None, budget: float = 30.0,
                     fs = worker.run("fmusim", (fmusim, str(path), iface, t0, t1, h, ref_rtol), budget)
                     if fs["status"] == "yes":
                         row.fmusim_max_rel_diff = compare(ours, fs, h)[0]
+                if host and (ours.get("time") is not None or ref.get("time") is not None):
+                    hs = worker.run("host", (host, str(path), iface, t0, t1, h, ref_rtol, budget), budget)
+                    row.host, row.host_wall_s = hs["status"], hs.get("wall")
+                    if "time" in hs:
+                        row.host_max_rel_diff = compare(ours, hs, h)[0]
                 rows.append(row)
                 if progress is not None:
                     progress(row)
@@ -416,7 +469,7 @@ def _short(text: str, n: int = 60) -> str:
 
 def format_table(rows: Sequence[ConformanceRow], markdown: bool = False) -> str:
     """The table as text (aligned columns, or a Markdown table)."""
-    cells = [[_short(_fmt(getattr(r, c)), 48 if c in ("ran", "fmpy", "tool") else 60) for c in COLUMNS]
+    cells = [[_short(_fmt(getattr(r, c)), 48 if c in ("ran", "fmpy", "tool", "host") else 60) for c in COLUMNS]
              for r in rows]
     for row in cells:  # times with 3 digits
         for j, c in enumerate(COLUMNS):
@@ -442,10 +495,13 @@ def write_csv(rows: Sequence[ConformanceRow], path) -> None:
 
 def configure(sub) -> None:
     """Register ``cosim conformance`` on an argparse sub-parser collection."""
-    p = sub.add_parser("conformance", help="run every FMU in a folder in the master and in fmpy "
-                                           "(and fmusim) and compare: cosim conformance DIR")
+    p = sub.add_parser("conformance", help="run every FMU in a folder in the master, fmpy and the C "
+                                           "host (and fmusim) and compare: cosim conformance DIR")
     p.add_argument("dir", help="folder with .fmu files (searched recursively)")
     p.add_argument("--fmusim", help="path of the Reference FMUs' fmusim executable (default: not run in fmusim)")
+    p.add_argument("--host", help="the C host to run every FMU in as well (default: this project's "
+                                  "cosim-host if built, see cosim build)")
+    p.add_argument("--no-host", action="store_true", help="do not run the FMUs in the C host")
     p.add_argument("--csv", help="write the table as CSV here (default: print only)")
     p.add_argument("--budget", type=float, default=30.0, help="CPU-time limit per run [s] (default 30)")
     p.add_argument("--markdown", action="store_true", help="print the table as Markdown (default: plain text)")
@@ -453,7 +509,12 @@ def configure(sub) -> None:
 
 
 def main(args) -> int:
-    rows = run_conformance(args.dir, fmusim=args.fmusim, budget=args.budget)
+    host = None
+    if not args.no_host:
+        from cosim.fmu.host import built_host
+        host = args.host or built_host()
+        host = str(host) if host else None
+    rows = run_conformance(args.dir, fmusim=args.fmusim, host=host, budget=args.budget)
     print(format_table(rows, markdown=args.markdown))
     if args.csv:
         write_csv(rows, args.csv)
