@@ -1,6 +1,7 @@
-"""The FMU layer on FMUs from other tools (the shared corpus, see tests/corpus/shared.py):
-each test is one defect of issue 12 that these FMUs showed, checked against fmpy, a
-closed form or the FMU's own parameters."""
+"""The FMU layer on FMUs from other tools (the shared corpus) and on the project's own
+conformance FMUs (models/testfmus; both found through tests/corpus/shared.py): each test
+is one defect of issue 12 that such FMUs showed, checked against fmpy, a closed form or
+the FMU's own parameters."""
 from __future__ import annotations
 
 import logging
@@ -16,10 +17,10 @@ from cosim import archive
 from cosim.blocks import Block, Constant
 from cosim.fmu import FmuBlock, ModelExchangeIntegrator
 from cosim.master import FmuError, System
-from tests.corpus.shared import corpus
+from tests.corpus.shared import corpus, own
 
-REF2 = ("reference-fmus", "fmi2")
-REF3 = ("reference-fmus", "fmi3")
+OWN2 = ("fmi2",)  # the own test FMUs of each FMI version
+OWN3 = ("fmi3",)
 
 
 class Hold(Block):
@@ -45,32 +46,33 @@ def fmpy_cs(path, t_end, h, **kw):
 
 # ---- 1. ME events of an FMU without continuous states -------------------------------------------
 def test_me_state_events_without_continuous_states_switch_the_pulse():
-    path = corpus("tools", "pwmtest__0001_replacepulse_linux64.fmu")
+    path = own("fmi2", "Pulse.fmu")
     blk = FmuBlock("p", path, interface="me")
     assert blk.n_states == 0 and blk.n_event_indicators > 0
     s = System(0.01)
     s.add(blk)
     r = s.run(2.0)
-    # Modelica.Blocks.Sources.Pulse with the FMU's parameters: high for width % of each period
-    period, width = 1.0, 0.5  # start values 'period' = 1, 'width' = 50 [%]
-    assert (blk.variables["period"].start, blk.variables["width"].start) == ("1.0", "50.0")
+    # high on [k period, (k + duty) period): switches at 0.5, 1.0, 1.5, 2.0 s
+    period, duty = (float(blk.variables[n].start) for n in ("period", "duty"))
+    assert (period, duty) == (1.0, 0.5)
     expected = [0.5, 1.0, 1.5, 2.0]
     assert blk.n_state_events == len(expected)
-    # OpenModelica's relations switch a hair after the instant (hysteresis), within 1e-9 s
-    assert np.allclose(blk.event_times, expected, rtol=0, atol=1e-9)
+    # each a state event 1e-9 period before its instant (y is right-continuous there)
+    assert np.allclose(blk.event_times, expected, rtol=0, atol=2e-9 * period)
     t = r.time
     away = np.min(np.abs(t[:, None] - np.array(expected)[None, :]), axis=1) > 1e-6
-    high = np.mod(t, period) < width * period
+    high = np.mod(t, period) < duty * period
     assert np.array_equal(r["p.y"][away], np.where(high, 1.0, 0.0)[away])
     ref = fmpy.simulate_fmu(str(path), validate=False, fmi_type="ModelExchange", stop_time=2.0,
                             output_interval=0.01, relative_tolerance=1e-9, record_events=False)
     assert np.array_equal(r["p.y"], ref["y"])  # at the switching instants too
+    assert [r["p.y"][k] for k in (50, 100, 150, 200)] == [0.0, 1.0, 0.0, 1.0]  # the new value there
 
 
 # ---- 2. ME discrete inputs only in event mode --------------------------------------------------------
-@pytest.mark.parametrize("where", [REF2, REF3])
+@pytest.mark.parametrize("where", [OWN2, OWN3])
 def test_me_discrete_inputs_are_set_in_event_mode(where):
-    path = corpus(*where, "Feedthrough.fmu")
+    path = own(*where, "Feedthrough.fmu")
     s = System(0.1)
     fb = s.add(FmuBlock("fb", path, interface="me"))
     s.at(0.5, "fb.Float64_discrete_input", 3.0)
@@ -88,10 +90,10 @@ def test_me_discrete_inputs_are_set_in_event_mode(where):
 
 
 # ---- 3, 4. termination: a stop at the end of the step, its outputs kept -----------------------------------
-@pytest.mark.parametrize("where", [REF2, REF3])
+@pytest.mark.parametrize("where", [OWN2, OWN3])
 @pytest.mark.parametrize("interface", ["cs", "me"])
 def test_stair_terminates_at_the_end_of_the_step_like_fmpy(where, interface):
-    path = corpus(*where, "Stair.fmu")
+    path = own(*where, "Stair.fmu")
     h = 0.2
     s = System(h)
     s.add(FmuBlock("st", path, interface=interface))
@@ -107,7 +109,7 @@ def test_stair_terminates_at_the_end_of_the_step_like_fmpy(where, interface):
 
 # ---- 5. ports of every type --------------------------------------------------------------------------------
 def test_fmi3_ports_of_every_numeric_type_connect_and_record_typed():
-    path = corpus(*REF3, "Feedthrough.fmu")
+    path = own(*OWN3, "Feedthrough.fmu")
     s = System(0.1)
     a = s.add(FmuBlock("a", path))
     b = s.add(FmuBlock("b", path))
@@ -131,7 +133,7 @@ def test_fmi3_ports_of_every_numeric_type_connect_and_record_typed():
 
 
 def test_integer_output_converts_to_a_real_input_and_real_to_integer_needs_a_mapping():
-    path = corpus(*REF2, "Feedthrough.fmu")
+    path = own(*OWN2, "Feedthrough.fmu")
     s = System(0.1)
     s.add(FmuBlock("fb", path))
     hold = s.add(Hold("hold", ["i", "b"]))
@@ -174,18 +176,43 @@ def test_simulink_fmu_with_enumeration_inputs_runs_like_fmpy():
 
 
 # ---- 6. FMI 3 arrays ------------------------------------------------------------------------------------
+def _state_space_exact(md, u, t):
+    """y(t) of x' = A x + B u, y = C x + D u with u constant, from the model description's
+    start values (row-major arrays): x = e^{At} x0 + A^-1 (e^{At} - I) B u."""
+    from scipy.linalg import expm
+
+    var = {v.name: v for v in md.modelVariables}
+    nx, nu, ny = (int(var[k].start) for k in ("nx", "nu", "ny"))
+    mat = {k: np.array([float(x) for x in var[k].start.split()]) for k in ("A", "B", "C", "D", "x")}
+    A, B = mat["A"].reshape(nx, nx), mat["B"].reshape(nx, nu)
+    C, D = mat["C"].reshape(ny, nx), mat["D"].reshape(ny, nu)
+    x = np.array([expm(A * tk) @ mat["x"] + np.linalg.solve(A, (expm(A * tk) - np.eye(len(A))) @ B @ u)
+                  for tk in t])
+    return x @ C.T + D @ u
+
+
 def test_fmi3_array_ports_carry_the_shape_of_their_dimensions():
-    path = corpus(*REF3, "StateSpace.fmu")
+    path = own(*OWN3, "StateSpace.fmu")
     blk = FmuBlock("ss", path)
     assert blk.port_shapes == {"u": (3,), "y": (3,)}
     s = System(0.02)
     s.add(blk)
-    s.at(0.0, "ss.u", [1.0, -2.0, 0.5])
+    u = np.array([1.0, -2.0, 0.5])
+    s.at(0.0, "ss.u", list(u))
     r = s.run(10.0)
     ref = fmpy.simulate_fmu(str(path), fmi_type="CoSimulation", output_interval=0.02, stop_time=10.0,
-                            start_values={"u": [1.0, -2.0, 0.5]})
+                            start_values={"u": list(u)})
     ys = np.column_stack([r[f"ss.y[{i}]"] for i in range(3)])
     assert np.allclose(ys, ref["y"], rtol=1e-12, atol=0)
+    # the matrices are read row-major, as FMI 3 stores arrays: the closed form, within the
+    # FMU's fixed-step Heun (h = 1 ms: global error O(h^2))
+    exact = _state_space_exact(archive.read_model_description(path), u, r.time)
+    assert np.max(np.abs(ys - exact)) < 1e-5 and np.ptp(exact, axis=0).min() > 0.5
+    me = System(0.02)
+    me.add(FmuBlock("ss", path, interface="me", rtol=1e-10, atol=1e-12))
+    me.at(0.0, "ss.u", list(u))
+    rm = me.run(10.0)
+    assert np.max(np.abs(np.column_stack([rm[f"ss.y[{i}]"] for i in range(3)]) - exact)) < 1e-8
 
     s2 = System(0.02)
     s2.add(FmuBlock("ss", path))
@@ -205,7 +232,7 @@ def test_array_ports_of_an_isolated_fmu_equal_the_in_process_ones():
     runs = []
     for isolate in (False, True):
         s = System(0.1)
-        s.add(FmuBlock("ss", corpus(*REF3, "StateSpace.fmu"), isolate=isolate))
+        s.add(FmuBlock("ss", own(*OWN3, "StateSpace.fmu"), isolate=isolate))
         r = s.run(1.0)
         names = list(r.names)
         runs.append(np.column_stack([r[n] for n in names]))
@@ -215,25 +242,27 @@ def test_array_ports_of_an_isolated_fmu_equal_the_in_process_ones():
     assert np.array_equal(runs[0], runs[1])
 
 
-@pytest.mark.parametrize("where", [REF2, REF3])
+@pytest.mark.parametrize("where", [OWN2, OWN3])
 def test_isolated_fmu_stops_at_the_end_of_the_terminating_step(where):
     s = System(0.2)
-    s.add(FmuBlock("st", corpus(*where, "Stair.fmu"), isolate=True))
+    s.add(FmuBlock("st", own(*where, "Stair.fmu"), isolate=True))
     r = s.run(10.0)
     assert r.stop.name == "st.terminateSimulation" and r.stop.time == pytest.approx(9.0)
     assert r["st.counter"][-1] == 10  # the output of the last step, fetched from the worker
 
 
 def test_fmi3_array_connection_moves_every_element():
-    path = corpus(*REF3, "LinearTransform.fmu")
+    # StateSpace with C = 0 is the static y = D u: a scales, b permutes
+    path = own(*OWN3, "StateSpace.fmu")
     s = System(0.1)
-    a = s.add(FmuBlock("a", path, start={"A": [2.0, 0.0, 0.0, 3.0]}))
-    s.add(FmuBlock("b", path, start={"A": [[0.0, 1.0], [1.0, 0.0]]}))
-    s.at(0.0, "a.u", [1.0, 2.0])
+    a = s.add(FmuBlock("a", path, start={"C": [0.0] * 6, "D": [2.0, 0, 0, 0, 3.0, 0, 0, 0, 4.0]}))
+    s.add(FmuBlock("b", path, start={"C": [[0.0, 0.0]] * 3, "D": [[0.0, 1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]]}))
+    s.at(0.0, "a.u", [1.0, 2.0, 3.0])
     s.connect("a.y", "b.u")
     r = s.run(0.5)
-    assert a.port_shapes["y"] == (2,)
-    assert r["b.y[0]"][-1] == 6.0 and r["b.y[1]"][-1] == 2.0  # swap(diag(2, 3) @ (1, 2))
+    assert a.port_shapes["y"] == (3,)
+    # swap01(diag(2, 3, 4) @ (1, 2, 3))
+    assert (r["b.y[0]"][-1], r["b.y[1]"][-1], r["b.y[2]"][-1]) == (6.0, 2.0, 12.0)
 
 
 # ---- 7. DefaultExperiment tolerance ------------------------------------------------------------------------
@@ -254,7 +283,7 @@ def test_default_experiment_tolerance_is_passed_unless_given():
 
 # ---- 8. a stop time off the grid ---------------------------------------------------------------------------
 def test_stop_time_off_the_grid_shortens_the_last_step():
-    path = corpus(*REF2, "Dahlquist.fmu")
+    path = own(*OWN2, "Dahlquist.fmu")
     s = System(0.3)
     s.add(FmuBlock("d", path))
     r = s.run(1.0, finish=False)
@@ -273,7 +302,7 @@ def test_stop_time_off_the_grid_shortens_the_last_step():
     assert me.run(1.0)["d.x"][-1] == pytest.approx(math.exp(-1.0), rel=1e-8)
 
     st = System(0.3)  # the issue's case: Stair with h = 0.3 to 10 s terminates at 9 s
-    st.add(FmuBlock("st", corpus(*REF2, "Stair.fmu")))
+    st.add(FmuBlock("st", own(*OWN2, "Stair.fmu")))
     assert st.run(10.0).stop.time == pytest.approx(9.0)
 
 
@@ -286,7 +315,7 @@ def test_stop_time_off_the_grid_with_a_slower_block_is_refused():
 
 # ---- 9, 10. archive checks ---------------------------------------------------------------------------------
 def test_byte_identical_duplicate_entries_are_accepted(tmp_path):
-    path = corpus(*REF3, "Roberts.fmu")
+    path = own(*OWN3, "Roberts.fmu")  # built with its model description written twice
     with zipfile.ZipFile(path) as z:
         names = [i.filename for i in z.infolist()]
     assert len(names) > len(set(names))  # the archive repeats entries
@@ -312,12 +341,15 @@ def test_byte_identical_duplicate_entries_are_accepted(tmp_path):
 
 
 def test_missing_binary_hint_names_the_fmpy_function_that_exists(tmp_path):
-    src = corpus(*REF2, "Dahlquist.fmu")
-    stripped = tmp_path / "sources_only.fmu"
+    from cosim.exchange.testfmus import TESTFMUS_DIR
+
+    src = own(*OWN2, "Dahlquist.fmu")
+    stripped = tmp_path / "sources_only.fmu"  # the binary replaced by the model's C source
     with zipfile.ZipFile(src) as zi, zipfile.ZipFile(stripped, "w") as zo:
         for item in zi.infolist():
             if not item.filename.startswith("binaries/"):
                 zo.writestr(item, zi.read(item))
+        zo.write(TESTFMUS_DIR / "dahlquist" / "model.c", "sources/model.c")
     with zipfile.ZipFile(stripped) as z:
         assert any(n.startswith("sources/") for n in z.namelist())
     with pytest.raises(archive.FmuArchiveError, match=r"fmpy\.build\.build_platform_binary") as ei:
@@ -328,7 +360,7 @@ def test_missing_binary_hint_names_the_fmpy_function_that_exists(tmp_path):
 
 
 def test_scheduled_execution_only_fmu_is_reported_as_such():
-    path = corpus(*REF3, "Clocks.fmu")
+    path = own(*OWN3, "Ticker.fmu")
     with pytest.raises(ValueError, match="Scheduled Execution FMU only"):
         FmuBlock("clk", path)
     with pytest.raises(archive.FmuArchiveError, match="declares only <ScheduledExecution>"):
@@ -363,8 +395,9 @@ def test_model_exchange_integrator_runs_without_the_master():
     from fmpy.fmi2 import FMU2Model
     from fmpy import extract, read_model_description
 
-    path = corpus(*REF2, "BouncingBall.fmu")
+    path = own(*OWN2, "BouncingBall.fmu")
     md = read_model_description(str(path))
+    h0, g = (float(next(v.start for v in md.modelVariables if v.name == n)) for n in ("h", "g"))
     d = extract(str(path))
     try:
         fmu = FMU2Model(guid=md.guid, unzipDirectory=d, modelIdentifier=md.modelExchange.modelIdentifier,
@@ -377,8 +410,8 @@ def test_model_exchange_integrator_runs_without_the_master():
         me.initialize(0.0)
         for k in range(100):
             me.advance(k * 0.01, 0.01)
-        # first bounce of h'' = g from h = 1, v = 0: t = sqrt(2 h / |g|)
-        assert me.event_times[0] == pytest.approx(math.sqrt(2 * 1.0 / 9.81), abs=1e-9)
+        # first bounce of h'' = g from h0, v = 0: t = sqrt(2 h0 / |g|)
+        assert me.event_times[0] == pytest.approx(math.sqrt(2 * h0 / abs(g)), abs=1e-9)
         fmu.terminate()
         fmu.freeInstance()
     finally:
