@@ -23,9 +23,9 @@ from cosim.fmu import FmuBlock
 from cosim.fmu.rosenbrock import RosenbrockStep
 from cosim.master import FmuError, System
 from tests.corpus import c_fmu
-from tests.corpus.shared import CORPUS, corpus
+from tests.corpus.shared import CORPUS, corpus, own
 
-ROBERTS = ("reference-fmus", "fmi3", "Roberts.fmu")
+ROBERTS = ("fmi3", "Roberts.fmu")  # the own test FMU (models/testfmus/roberts)
 
 
 # ---- the method on its own ------------------------------------------------------------------
@@ -75,28 +75,38 @@ def test_rodas3_converges_with_order_three_on_a_nonautonomous_problem():
     assert all(6.5 < r < 9.5 for r in ratios), ratios  # 2^3 = 8
 
 
-# ---- Roberts.fmu (Reference FMUs, FMI 3) over its DefaultExperiment -----------------------------
-def _robertson_radau(t_eval):
-    def f(t, y):
-        return [-0.04 * y[0] + 1e4 * y[1] * y[2], 0.04 * y[0] - 1e4 * y[1] * y[2] - 3e7 * y[1] ** 2,
-                3e7 * y[1] ** 2]
+# ---- Roberts.fmu (own test FMU, FMI 3) over its DefaultExperiment ---------------------------------
+def _roberts_parameters():
+    md = archive.read_model_description(own(*ROBERTS))
+    return {v.name: float(v.start) for v in md.modelVariables if v.start is not None and
+            v.name in ("y1", "y2", "y3", "k1", "k2", "k3", "y1_mark", "y3_mark")}
 
-    def g1(t, y):  # the FMU's event indicators: y1 - 1e-4, y3 - 0.01
-        return y[0] - 1e-4
+
+def _robertson_radau(t_eval):
+    """Radau at rtol 1e-10 on Robertson's equations with the FMU's parameters, and the
+    instants of its event indicators y1 - y1_mark, y3 - y3_mark."""
+    p = _roberts_parameters()
+    k1, k2, k3 = p["k1"], p["k2"], p["k3"]
+
+    def f(t, y):
+        return [-k1 * y[0] + k3 * y[1] * y[2], k1 * y[0] - k3 * y[1] * y[2] - k2 * y[1] ** 2, k2 * y[1] ** 2]
+
+    def g1(t, y):
+        return y[0] - p["y1_mark"]
 
     def g2(t, y):
-        return y[2] - 0.01
-    return solve_ivp(f, (t_eval[0], t_eval[-1]), [1.0, 0.0, 0.0], method="Radau", rtol=1e-10,
+        return y[2] - p["y3_mark"]
+    return solve_ivp(f, (t_eval[0], t_eval[-1]), [p["y1"], p["y2"], p["y3"]], method="Radau", rtol=1e-10,
                      atol=1e-14, t_eval=t_eval, events=(g1, g2))
 
 
 def _roberts_run(rtol, h=1e6, solver="auto"):
-    path = corpus(*ROBERTS)
+    path = own(*ROBERTS)
     md = archive.read_model_description(path)
     t0, t1, _ = experiment_of(md)
     assert (t0, t1) == (1e-5, 1e8)
     start = {v.name: float(v.start) for v in md.modelVariables if v.name in ("y1", "y2", "y3")}
-    assert start == {"y1": 1.0, "y2": 0.0, "y3": 0.0}  # the initial values of the reference
+    assert start == {"y1": 1.0, "y2": 0.0, "y3": 0.0}  # Robertson's initial values
     s = System(h, start_time=t0)
     blk = s.add(FmuBlock("rob", path, interface="me", rtol=rtol, solver=solver))
     c = time.process_time()
@@ -116,21 +126,30 @@ def test_roberts_over_its_default_horizon_matches_radau(rtol, caplog):
     assert blk.stiff_at is not None and blk.stiff_at < 1.0
     assert sum("stiff at t" in m and "rob" in m for m in caplog.messages) == 1
     assert blk.n_jac > 0
-    # the global error stays within a few rtol relative to each component, over 13
-    # decades of time and 5 decades of decay of y1 (measured: 1.6 rtol / 2.4 rtol)
+    # the global error stays within a few tolerance units rtol |y| + atol of each
+    # component, over 13 decades of time and 5 decades of decay of y1 (measured: 1.5 and
+    # 1.0 units at rtol 1e-6 and 1e-8), and within 10 rtol relative wherever the relative
+    # part of the tolerance is the larger (rtol |y| > atol: y1 and y3; y2, below 4e-5, is
+    # within atol throughout)
+    relative = []
     for i, name in enumerate(("y1", "y2", "y3")):
         y, yr = r[f"rob.{name}"], ref.y[i]
-        ok = yr > 0
-        rel = np.max(np.abs(y[ok] - yr[ok]) / yr[ok])
-        assert rel <= 10 * rtol, (name, rel)
-    # mass: y1 + y2 + y3 = 1 (the FMU computes y3 from it, Radau integrates y3 and
-    # keeps it to its own rtol; the check is that the outputs are one consistent state)
+        err = np.abs(y - yr)
+        assert np.max(err / (rtol * np.abs(yr) + blk.atol)) <= 10, name
+        ok = rtol * np.abs(yr) > blk.atol
+        if ok.any():
+            assert np.max(err[ok] / np.abs(yr[ok])) <= 10 * rtol, name
+            relative.append(name)
+    assert relative == ["y1", "y3"]
+    # mass: y1 + y2 + y3 = 1 is a linear invariant, which the Runge-Kutta and Rosenbrock
+    # steps keep to rounding (the FMU integrates all three concentrations)
     total = r["rob.y1"] + r["rob.y2"] + r["rob.y3"]
     assert np.max(np.abs(total - 1.0)) <= 10 * rtol
     assert np.max(np.abs(ref.y.sum(axis=0) - 1.0)) <= 1e-9
-    # the two state events (y3 rises through 0.01, y1 decays through 1e-4) where Radau
-    # finds them: a time error of (state error) / (slope)
-    te1, te2 = ref.t_events[1][0], ref.t_events[0][0]
+    # the two state events (y1 falls through y1_mark, then y3 rises through y3_mark) where
+    # Radau finds them: a time error of (state error) / (slope)
+    te1, te2 = ref.t_events[0][0], ref.t_events[1][0]
+    assert te1 < te2
     assert blk.n_state_events == 2
     assert blk.event_times[0] == pytest.approx(te1, rel=100 * rtol)
     assert blk.event_times[1] == pytest.approx(te2, rel=100 * rtol)
@@ -146,7 +165,7 @@ def test_roberts_with_rosenbrock_from_the_start_agrees_with_auto():
 
 
 def test_dopri5_forced_on_roberts_is_refused_clearly_and_works_over_a_short_horizon(caplog):
-    path = corpus(*ROBERTS)
+    path = own(*ROBERTS)
     s = System(1e6, start_time=1e-5)
     s.add(FmuBlock("rob", path, interface="me", solver="dopri5"))
     c = time.process_time()
@@ -169,7 +188,7 @@ def test_dopri5_forced_on_roberts_is_refused_clearly_and_works_over_a_short_hori
 def test_an_unknown_solver_is_refused_naming_the_choices():
     with pytest.raises(ValueError, match=r"FmuBlock 'rob': solver must be one of 'auto', 'dopri5', "
                                          r"'rosenbrock', got 'radau'"):
-        FmuBlock("rob", corpus(*ROBERTS), interface="me", solver="radau")
+        FmuBlock("rob", own(*ROBERTS), interface="me", solver="radau")
 
 
 # ---- a stiff, non-autonomous test FMU with a state event (compiled here) ------------------------
@@ -335,8 +354,8 @@ def test_stiff_fmu_under_dopri5_is_refused_with_the_partial_result(stiff_fmu):
 
 
 def test_rosenbrock_on_a_non_stiff_fmu_matches_the_closed_form():
-    """Dahlquist x' = -k x (Reference FMU): x = exp(-k t), the method alone at rtol 1e-8."""
-    path = corpus("reference-fmus", "fmi2", "Dahlquist.fmu")
+    """Dahlquist x' = -k x (own test FMU): x = exp(-k t), the method alone at rtol 1e-8."""
+    path = own("fmi2", "Dahlquist.fmu")
     s = System(0.1)
     blk = s.add(FmuBlock("d", path, interface="me", solver="rosenbrock", rtol=1e-8, atol=1e-12))
     r = s.run(10.0)
@@ -350,35 +369,43 @@ def test_rosenbrock_on_a_non_stiff_fmu_matches_the_closed_form():
 def test_rosenbrock_locates_the_bounces_of_the_bouncing_ball(fmi):
     """State events located on RODAS3 steps of the shortened size (third order: exact
     for the ball's parabola), so the bounces are at the analytic times."""
-    from tests.test_conformance_corpus import _bouncing_ball_times
-    path = corpus("reference-fmus", fmi, "BouncingBall.fmu")
+    from tests.test_conformance_corpus import bouncing_ball_times
+    path = own(fmi, "BouncingBall.fmu")
     md = archive.read_model_description(path)
     t0, t1, h = experiment_of(md)
     s = System(h, start_time=t0)
     blk = s.add(FmuBlock("b", path, interface="me", solver="rosenbrock", rtol=1e-8))
     s.run(t1)
-    expected = _bouncing_ball_times(md)
+    expected = bouncing_ball_times(md, t1)
     assert len(blk.event_times) == len(expected)
     assert np.max(np.abs(np.array(blk.event_times) - expected)) < 1e-8
 
 
 # ---- non-stiff runs: the detection never fires, results are the Dormand-Prince ones --------------
 def _me_fmus():
-    if not CORPUS.is_dir():
-        return []
+    """The own test FMUs with Model Exchange but Roberts ("own:fmi2/BouncingBall.fmu", read
+    from their model descriptions in models/testfmus) and the shared corpus's ("corpus:...")."""
+    from xml.etree import ElementTree as ET
+
+    from cosim.exchange.testfmus import model_folders
+
     out = []
-    for p in sorted(CORPUS.rglob("*.fmu")):
-        if p.name == "Roberts.fmu":
-            continue
-        md = archive.read_model_description(p)
-        if md.modelExchange is not None:
-            out.append(str(p.relative_to(CORPUS)))
+    for folder in model_folders():
+        for xml in sorted(folder.glob("fmi[23].xml")):
+            root = ET.parse(xml).getroot()
+            if root.find("ModelExchange") is not None and root.get("modelName") != "Roberts":
+                out.append(f"own:{xml.stem}/{root.get('modelName')}.fmu")
+    if CORPUS.is_dir():
+        for p in sorted(CORPUS.rglob("*.fmu")):
+            if archive.read_model_description(p).modelExchange is not None:
+                out.append(f"corpus:{p.relative_to(CORPUS)}")
     return out
 
 
 @pytest.mark.parametrize("rel", _me_fmus())
 def test_the_stiffness_test_never_fires_on_the_non_stiff_corpus(rel):
-    path = corpus(rel)
+    where, name = rel.split(":", 1)
+    path = own(name) if where == "own" else corpus(name)
     md = archive.read_model_description(path)
     t0, t1, h = experiment_of(md)
     for rtol in (1e-6, 1e-8):  # the block's default and the conformance setting
@@ -568,7 +595,7 @@ def test_a_sparse_stiff_fmu_takes_its_jacobian_in_three_calls(chain_fmus):
 def test_an_isolated_stiff_fmu_gives_the_same_run_and_statistics():
     """In a worker process (isolate=True) the run and the integrator's statistics
     (steps, rejections, Jacobians, the stiffness switch) are those of the in-process run."""
-    path = corpus(*ROBERTS)
+    path = own(*ROBERTS)
     out = {}
     for isolate in (False, True):
         s = System(1e6, start_time=1e-5)
@@ -629,10 +656,10 @@ def test_a_wrong_directional_derivative_is_caught_and_replaced(chain_jvp_fmus, c
 
 
 @pytest.mark.parametrize("fmi", ["fmi2", "fmi3"])
-def test_the_reference_vanderpol_directional_derivatives_are_used(fmi):
-    """VanDerPol (FMI 2 and 3 Reference FMUs) declares directional derivatives: they pass
+def test_the_vanderpol_directional_derivatives_are_used(fmi):
+    """VanDerPol (own test FMUs, FMI 2 and 3) declares directional derivatives: they pass
     the check and give the same solution as differences, with fewer derivative calls."""
-    path = corpus("reference-fmus", fmi, "VanDerPol.fmu")
+    path = own(fmi, "VanDerPol.fmu")
     runs = {}
     for use in (True, False):
         s = System(0.1)
@@ -646,14 +673,19 @@ def test_the_reference_vanderpol_directional_derivatives_are_used(fmi):
     assert np.max(np.abs(x - x_fd)) < 1e-6 and rhs < rhs_fd
 
 
-def test_roberts_directional_derivatives_are_refused_by_the_check(caplog):
-    """The FMI 3 Reference FMU Roberts declares directional derivatives, but its
-    d(der(y1))/d(y1) is -0.04 with y3 held, while y3 = 1 - y1 - y2 is not a state: the
-    check finds -0.04 - 1e4 y2 by differences, warns once, and the run uses differences
-    (the solution is that of tests above, against Radau)."""
+def test_roberts_directional_derivatives_pass_the_check(caplog):
+    """The own Roberts declares directional derivatives of all three states (its Jacobian
+    in closed form): the check against finite differences passes without a warning, the
+    run uses them, with fewer derivative calls than differences, and the solution is that
+    of the tests above, against Radau."""
     with caplog.at_level(logging.WARNING, logger="cosim.fmu"):
         r, blk, _ = _roberts_run(1e-6)
-    assert sum("directional derivatives disagree" in m for m in caplog.messages) == 1
-    assert blk.jacobian == "finite differences"
+    assert not any("directional derivatives disagree" in m for m in caplog.messages)
+    assert blk.jacobian == "directional derivatives" and blk.n_jac > 0
     ref = _robertson_radau(np.asarray(r.time))
     assert np.max(np.abs(r["rob.y1"] - ref.y[0]) / ref.y[0]) < 1e-5
+    s = System(1e6, start_time=1e-5)
+    fd = s.add(FmuBlock("rob", own(*ROBERTS), interface="me"))
+    fd.model_description.modelExchange.providesDirectionalDerivative = False  # the same FMU without them
+    s.run(1e8)
+    assert fd.jacobian == "finite differences" and blk.n_rhs < fd.n_rhs
