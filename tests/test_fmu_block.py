@@ -642,22 +642,20 @@ def test_an_fmu_in_a_loop_is_initialized_with_its_start_values_not_zeros(battery
     assert r["plant.T_inf"][0] == pytest.approx(r["plant.T"][0] - 5.0)  # then the loop
 
 
-def test_a_whole_array_port_reads_as_one_array_view():
-    """result["b.y"] of an FMI 3 array port: (samples, 2), the recorded columns without a
-    copy, equal to its elements."""
-    from tests.corpus.shared import corpus
-
-    path = corpus("reference-fmus", "fmi3", "LinearTransform.fmu")
+def test_a_whole_array_port_reads_as_one_array_view(own_fmus):
+    """result["b.y"] of an FMI 3 array port: (samples, 3), the recorded columns without a
+    copy, equal to its elements (the own StateSpace test FMU with C = 0: y = D u)."""
+    path = own_fmus / "fmi3" / "StateSpace.fmu"
     s = System(0.1)
-    s.add(FmuBlock("a", path, start={"A": [2.0, 0.0, 0.0, 3.0]}))
-    s.add(FmuBlock("b", path, start={"A": [[0.0, 1.0], [1.0, 0.0]]}))
-    s.at(0.0, "a.u", [1.0, 2.0])
+    s.add(FmuBlock("a", path, start={"C": [0.0] * 6, "D": [2.0, 0, 0, 0, 3.0, 0, 0, 0, 4.0]}))
+    s.add(FmuBlock("b", path, start={"C": [0.0] * 6, "D": [[0.0, 1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]]}))
+    s.at(0.0, "a.u", [1.0, 2.0, 3.0])
     s.connect("a.y", "b.u")
     r = s.run(0.5)
     y = r["b.y"]
-    assert y.shape == (len(r), 2)
-    assert np.array_equal(y[:, 0], r["b.y[0]"]) and np.array_equal(y[:, 1], r["b.y[1]"])
+    assert y.shape == (len(r), 3)
+    assert all(np.array_equal(y[:, i], r[f"b.y[{i}]"]) for i in range(3))
     assert np.shares_memory(y, r["b.y[0]"])  # one copy of the samples
-    assert list(r.final("b.y")) == [6.0, 2.0]  # swap(diag(2, 3) @ (1, 2))
+    assert list(r.final("b.y")) == [6.0, 2.0, 12.0]  # swap01(diag(2, 3, 4) @ (1, 2, 3))
     with pytest.raises(KeyError, match="'b.z' was not recorded"):
         r["b.z"]
