@@ -1,8 +1,9 @@
-"""The controller FMU in a C host (fmusim, no Python in the process) and its failure paths.
+"""The controller FMU in a C host (the project's ``cosim-host``, models/host: no Python in
+the process) and its failure paths.
 
-* fmusim with a clean environment (``env -i PATH=...``): the measurements (I, V_t, T) of
-  a Python-block closed-loop run, replayed from a CSV, give the outputs of the Python
-  block replayed on the same measurements with fmusim's schedule, to 1e-12, FMI 2.0
+* the C host with a clean environment (``env -i PATH=...``): the measurements (I, V_t, T)
+  of a Python-block closed-loop run, replayed from a CSV, give the outputs of the Python
+  block replayed on the same measurements with the host's schedule, to 1e-12, FMI 2.0
   and 3.0; 10 consecutive runs all exit 0.
 * a worker killed mid-run, a missing interpreter, an interpreter without numpy: an FMU
   error with a message in the host, never a hang or a crash of the host;
@@ -11,7 +12,7 @@
 * in fmpy: a worker that hangs (timeout), NaN inputs, reset (live and after a dead
   worker), freeInstance reaps the worker.
 
-fmusim's Co-Simulation loop applies the inputs of t_k, calls doStep(t_k) and then reads
+The host's Co-Simulation loop applies the inputs of t_k, calls doStep(t_k) and then reads
 the outputs at t_{k+1} before it applies the inputs of t_{k+1} (a Jacobi schedule): the
 controller samples at t_{k+1} the measurements of t_k, and at t_0 those of t_0. The
 reference replays that schedule on :class:`cosim.control.ChargeController`.
@@ -31,20 +32,14 @@ import pytest
 from cosim.control import ChargeController, DEFAULT_MODEL, GainTable, LQDesign
 from cosim.exchange.controller_fmu import export_controller
 from cosim.fmu import FmuBlock
+from cosim.fmu.host import extract, host_command, read_output
 from cosim.master import System
+from tests.corpus.shared import host
 
 TOL = 1e-12
 OUT = ("I_cmd", "T_inf_cmd", "mode", "f_hat")
 CLEAN_PATH = "/usr/local/bin:/usr/bin:/bin"
 REPO = Path(__file__).resolve().parent.parent
-
-
-def _fmusim() -> Path:
-    shared = Path(os.environ.get("COSIM_SHARED", REPO.parent / "shared"))
-    tool = shared / "tools" / "fmusim"
-    if not tool.is_file():
-        pytest.skip(f"no fmusim at {tool} (set COSIM_SHARED to the folder holding tools/fmusim)")
-    return tool
 
 
 @pytest.fixture(scope="module")
@@ -86,7 +81,7 @@ def measurements(battery_fmu):
 
 
 def _reference(rows: np.ndarray, table, **parameters) -> np.ndarray:
-    """The Python block on fmusim's schedule: outputs at t_k from the measurements of
+    """The Python block on the host's schedule: outputs at t_k from the measurements of
     t_{k-1} (of t_0 at t_0)."""
     ctrl = ChargeController("charger", table=table, **parameters)
     t, u = rows[:, 0], rows[:, 1:]
@@ -104,19 +99,18 @@ def _write_inputs(path: Path, rows: np.ndarray) -> None:
             f.write(",".join(repr(float(x)) for x in r) + "\n")
 
 
-def _run_fmusim(fmu, inputs, out_csv, stop_time, start_values=None, **popen):
-    env = {"PATH": CLEAN_PATH}
-    cmd = [str(_fmusim()), "--interface-type", "cs", "--stop-time", str(stop_time),
-           "--output-interval", "1", "--input-file", str(inputs), "--output-file", str(out_csv)]
-    for name, value in (start_values or {}).items():
-        cmd += ["--start-value", name, str(value)]
-    cmd.append(str(fmu))
-    return subprocess.Popen(["env", "-i", *[f"{k}={v}" for k, v in env.items()], *cmd],
+def _run_host(fmu, inputs, out_csv, stop_time, start_values=None, **popen):
+    """The FMU (extracted beside the output) in the C host under ``env -i``: a
+    Co-Simulation run with a 1 s step; stdout and stderr together."""
+    folder = extract(fmu, Path(out_csv).parent / f"{Path(out_csv).stem}_fmu")
+    cmd = host_command(host(), folder, interface="cs", stop_time=float(stop_time), step=1.0,
+                       input_file=inputs, output_file=out_csv, start=start_values)
+    return subprocess.Popen(["env", "-i", f"PATH={CLEAN_PATH}", *cmd],
                             stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, **popen)
 
 
 def _read_outputs(path: Path) -> np.ndarray:
-    return np.genfromtxt(path, delimiter=",", names=True)
+    return read_output(path)
 
 
 def _children(pid: int) -> list[int]:
@@ -130,7 +124,7 @@ def _children(pid: int) -> list[int]:
 
 
 def _worker_pids(pid: int) -> list[int]:
-    """Controller workers among the descendants of ``pid`` (env -i execs into fmusim)."""
+    """Controller workers among the descendants of ``pid`` (env -i execs into the host)."""
     found, todo = [], [pid]
     while todo:
         p = todo.pop()
@@ -146,7 +140,7 @@ def _worker_pids(pid: int) -> list[int]:
 
 
 @pytest.mark.parametrize("version", [2, 3])
-def test_fmusim_clean_environment_reproduces_the_python_block(fmus, measurements, tmp_path, version):
+def test_c_host_clean_environment_reproduces_the_python_block(fmus, measurements, tmp_path, version):
     rows, table = measurements
     ref = _reference(rows, table)
     assert ref[:, 2].max() == 2.0  # the replay is a real run: the fault is detected
@@ -155,7 +149,7 @@ def test_fmusim_clean_environment_reproduces_the_python_block(fmus, measurements
     stop = rows[-1, 0]
     for run in range(5):  # 5 runs per FMI version: 10 consecutive runs in all
         out = tmp_path / f"out{run}.csv"
-        proc = _run_fmusim(fmus[version], inputs, out, stop)
+        proc = _run_host(fmus[version], inputs, out, stop)
         log, _ = proc.communicate(timeout=120)
         assert proc.returncode == 0, f"run {run}: exit {proc.returncode}\n{log}"
         got = _read_outputs(out)
@@ -166,7 +160,7 @@ def test_fmusim_clean_environment_reproduces_the_python_block(fmus, measurements
 
 @pytest.mark.parametrize("version", [2, 3])
 def test_fmpy_simulate_fmu_reproduces_the_python_block(fmus, measurements, version):
-    """fmpy's own Co-Simulation loop (simulate_fmu, the same Jacobi schedule as fmusim)."""
+    """fmpy's own Co-Simulation loop (simulate_fmu, the same Jacobi schedule as the host)."""
     from fmpy import simulate_fmu
 
     rows, table = measurements
@@ -183,7 +177,7 @@ def test_fmpy_simulate_fmu_reproduces_the_python_block(fmus, measurements, versi
 
 
 @pytest.mark.parametrize("version", [2, 3])
-def test_fmusim_parameters_reach_the_stack(fmus, measurements, tmp_path, version):
+def test_c_host_parameters_reach_the_stack(fmus, measurements, tmp_path, version):
     """mode1 (Integer / Int32) and c_rate (Real / Float64) set by the C host: the CCCV
     baseline at 2C on the same measurements."""
     rows, table = measurements
@@ -191,7 +185,7 @@ def test_fmusim_parameters_reach_the_stack(fmus, measurements, tmp_path, version
     ref = _reference(rows, table, mode1="cccv", c_rate=2.0)
     inputs = tmp_path / "in.csv"
     _write_inputs(inputs, rows)
-    proc = _run_fmusim(fmus[version], inputs, tmp_path / "out.csv", rows[-1, 0],
+    proc = _run_host(fmus[version], inputs, tmp_path / "out.csv", rows[-1, 0],
                        start_values={"mode1": 2, "c_rate": 2.0})
     log, _ = proc.communicate(timeout=120)
     assert proc.returncode == 0, log
@@ -200,20 +194,21 @@ def test_fmusim_parameters_reach_the_stack(fmus, measurements, tmp_path, version
     assert got["I_cmd"][5] == pytest.approx(-2.0 * DEFAULT_MODEL.one_C)
 
 
-def test_fmusim_nan_input_is_an_error_with_a_message(fmus, tmp_path):
+def test_c_host_nan_input_is_an_error_with_a_message(fmus, tmp_path):
     inputs = tmp_path / "in.csv"
     inputs.write_text("time,I,V_t,T\n0,0,3.3,298.15\n3,-1,nan,298.3\n10,-1,3.36,298.4\n")
-    proc = _run_fmusim(fmus[3], inputs, tmp_path / "out.csv", 10)
+    proc = _run_host(fmus[3], inputs, tmp_path / "out.csv", 10)
     log, _ = proc.communicate(timeout=60)
     assert proc.returncode > 0, log
     assert "V_t = nan" in log and "not a finite number" in log
+    assert "fmi3SetFloat64 returned Error at t = " in log  # the host names the call and the time
 
 
 @pytest.mark.parametrize("version", [2, 3])
-def test_fmusim_worker_killed_mid_run_is_an_error_not_a_hang(fmus, tmp_path, version):
+def test_c_host_worker_killed_mid_run_is_an_error_not_a_hang(fmus, tmp_path, version):
     inputs = tmp_path / "in.csv"
     _write_inputs(inputs, np.array([[0.0, 0.0, 3.3, 298.15], [10.0, -1.0, 3.35, 298.3]]))
-    proc = _run_fmusim(fmus[version], inputs, tmp_path / "out.csv", 1e7)  # hours of steps
+    proc = _run_host(fmus[version], inputs, tmp_path / "out.csv", 1e7)  # hours of steps
     try:
         deadline = time.monotonic() + 60
         workers = []
@@ -229,22 +224,22 @@ def test_fmusim_worker_killed_mid_run_is_an_error_not_a_hang(fmus, tmp_path, ver
         if proc.poll() is None:
             proc.kill()
             proc.wait()
-    assert proc.returncode > 0, f"fmusim exit {proc.returncode}\n{log}"  # an error, not a crash
+    assert proc.returncode > 0, f"host exit {proc.returncode}\n{log}"  # an error, not a crash
     assert f"worker (pid {workers[0]}) was killed by signal 9" in log
 
 
 @pytest.mark.parametrize("version", [2, 3])
-def test_fmusim_missing_interpreter_is_an_error_with_a_message(tmp_path, version):
+def test_c_host_missing_interpreter_is_an_error_with_a_message(tmp_path, version):
     fmu = export_controller(tmp_path / "c.fmu", version, interpreter="/nonexistent/bin/python3")
     inputs = tmp_path / "in.csv"
     _write_inputs(inputs, np.array([[0.0, 0.0, 3.3, 298.15], [10.0, -1.0, 3.35, 298.3]]))
-    proc = _run_fmusim(fmu, inputs, tmp_path / "out.csv", 10)
+    proc = _run_host(fmu, inputs, tmp_path / "out.csv", 10)
     log, _ = proc.communicate(timeout=60)
     assert proc.returncode > 0, log
     assert "/nonexistent/bin/python3" in log and "does not exist" in log
 
 
-def test_fmusim_interpreter_without_numpy_is_an_error_naming_it(tmp_path):
+def test_c_host_interpreter_without_numpy_is_an_error_naming_it(tmp_path):
     venv = tmp_path / "bare"
     subprocess.run([sys.base_prefix + "/bin/python3", "-m", "venv", "--without-pip", str(venv)],
                    check=True, capture_output=True)
@@ -253,7 +248,7 @@ def test_fmusim_interpreter_without_numpy_is_an_error_naming_it(tmp_path):
     fmu = export_controller(tmp_path / "c.fmu", 2, interpreter=str(py))
     inputs = tmp_path / "in.csv"
     _write_inputs(inputs, np.array([[0.0, 0.0, 3.3, 298.15], [10.0, -1.0, 3.35, 298.3]]))
-    proc = _run_fmusim(fmu, inputs, tmp_path / "out.csv", 10)
+    proc = _run_host(fmu, inputs, tmp_path / "out.csv", 10)
     log, _ = proc.communicate(timeout=60)
     assert proc.returncode > 0, log
     assert "numpy" in log and str(py) in log
