@@ -14,10 +14,11 @@ other: 12000 samples), best of several rounds (the machine is shared):
   and the worker's marshalling); ``controller_fmu_roundtrip_us``: one shared-memory round
   trip alone (SAMPLE of an already sampled point: two semaphore hand-overs, the worker's
   copying in and out);
-* ``controller_fmu_us_per_step_fmusim``: the FMU in fmusim (a C host), from the wall time
-  of a long and a short run (the difference removes the start); it includes fmusim's
-  own work per step (finding the input row in the CSV, interpolating, writing the
-  output CSV);
+* ``controller_fmu_us_per_step_fmusim``: the FMU in a C host - since the Reference FMUs'
+  fmusim left the shared folder, this project's own ``cosim-host`` (models/host, under
+  ``env -i``; the figure keeps its name) - from the wall time of a long and a short run
+  (the difference removes the start); it includes the host's own work per step (finding
+  the input row in the CSV, interpolating, writing the output CSV);
   ``controller_fmu_start_s_fmusim``: the short run (starting the worker, importing numpy,
   scipy and the stack, building the LQ gain table, 10 steps).
 
@@ -25,7 +26,6 @@ Prints ``name: value unit`` lines and returns the figures as a dict.
 """
 from __future__ import annotations
 
-import os
 import subprocess
 import tempfile
 import time
@@ -165,21 +165,29 @@ def _master_us(rows, table, fmu, rounds=3):
     return {k: v * 1e6 for k, v in best.items()}
 
 
-def _fmusim_tool() -> Path | None:
-    shared = Path(os.environ.get("COSIM_SHARED", REPO.parent / "shared"))
-    tool = shared / "tools" / "fmusim"
-    return tool if tool.is_file() else None
+def _host_tool() -> Path | None:
+    """The project's C host (built now if needed; None without a C compiler)."""
+    from cosim.build import BuildError
+    from cosim.fmu.host import build_host
+
+    try:
+        return build_host()
+    except BuildError:
+        return None
 
 
-def _fmusim_s(tool, fmu, inputs, stop, out):
-    cmd = ["env", "-i", "PATH=/usr/local/bin:/usr/bin:/bin", str(tool), "--interface-type", "cs",
-           "--stop-time", str(stop), "--output-interval", "1", "--input-file", str(inputs),
-           "--output-file", str(out), str(fmu)]
+def _host_s(tool, fmu_dir, inputs, stop, out):
+    """Wall time [s] of one Co-Simulation run of the extracted FMU in the C host."""
+    from cosim.fmu.host import host_command
+
+    cmd = ["env", "-i", "PATH=/usr/local/bin:/usr/bin:/bin",
+           *host_command(tool, fmu_dir, interface="cs", stop_time=float(stop), step=1.0, input_file=inputs,
+                         output_file=out)]
     t0 = time.perf_counter()
-    proc = subprocess.run(cmd, capture_output=True, text=True, timeout=600)
+    proc = subprocess.run(cmd, check=False, capture_output=True, text=True, timeout=600)
     wall = time.perf_counter() - t0
     if proc.returncode != 0:
-        raise RuntimeError(f"fmusim exit {proc.returncode}: {proc.stdout}{proc.stderr}")
+        raise RuntimeError(f"cosim-host exit {proc.returncode}: {proc.stdout}{proc.stderr}")
     return wall
 
 
@@ -205,10 +213,13 @@ def run(print_fn=print, rounds: int = 3) -> dict:
         emit("controller_block_us_per_step_master", m["block"] - m["none"], "us")
         emit("controller_fmu_overhead_us_master", m["fmu"] - m["block"], "us")
         emit("controller_fmu_roundtrip_us", _roundtrip_us(fmu), "us")
-        tool = _fmusim_tool()
+        tool = _host_tool()
         if tool is None:
-            print_fn("controller_fmu_us_per_step_fmusim: unavailable (no fmusim; set COSIM_SHARED)")
+            print_fn("controller_fmu_us_per_step_fmusim: unavailable (cosim-host cannot be built: no C compiler)")
             return out
+        from cosim.fmu.host import extract
+
+        fmu_dir = extract(fmu, tmp / "fmu")
         inputs = tmp / "in.csv"
         with open(inputs, "w") as f:
             f.write("time,I,V_t,T\n")
@@ -217,8 +228,8 @@ def run(print_fn=print, rounds: int = 3) -> dict:
         short, long_ = 10, len(rows) - 1
         best_short = best_long = np.inf
         for _ in range(rounds):
-            best_short = min(best_short, _fmusim_s(tool, fmu, inputs, short, tmp / "o.csv"))
-            best_long = min(best_long, _fmusim_s(tool, fmu, inputs, long_, tmp / "o.csv"))
+            best_short = min(best_short, _host_s(tool, fmu_dir, inputs, short, tmp / "o.csv"))
+            best_long = min(best_long, _host_s(tool, fmu_dir, inputs, long_, tmp / "o.csv"))
         emit("controller_fmu_us_per_step_fmusim", (best_long - best_short) / (long_ - short) * 1e6, "us")
         emit("controller_fmu_start_s_fmusim", best_short, "s")
     return out
