@@ -94,6 +94,9 @@ class _HelpFormatter(argparse.ArgumentDefaultsHelpFormatter, argparse.RawDescrip
 def _cmd_build(args) -> int:
     for path in build.build_all(force=args.force):
         print(path)
+    from .fmu.host import build_host  # the C host the tests and `cosim conformance` run FMUs in
+
+    print(build_host(force=args.force))
     if args.reference:
         print(build.write_reference())
     return 0
@@ -218,7 +221,8 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("-v", "--verbose", action="store_true", help="log FMU messages and progress details")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
 
-    p = sub.add_parser("build", help="compile models/* into fmus/*.fmu (FMI 2.0 and 3.0)")
+    p = sub.add_parser("build", help="compile models/* into fmus/*.fmu (FMI 2.0 and 3.0) and the C "
+                                     "host cosim-host (into the build cache)")
     p.add_argument("--force", action="store_true", help="rebuild even if nothing changed")
     p.add_argument("--reference", action="store_true",
                    help="also rewrite the reference result CSV (models/battery/<Id>_ref.csv) "
