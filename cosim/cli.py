@@ -94,7 +94,8 @@ class _HelpFormatter(argparse.ArgumentDefaultsHelpFormatter, argparse.RawDescrip
 def _cmd_build(args) -> int:
     for path in build.build_all(force=args.force):
         print(path)
-    from .fmu.host import build_host  # the C host the tests and `cosim conformance` run FMUs in
+    # the C host the tests and `cosim conformance` run FMUs in
+    from .fmu.host import build_host
 
     print(build_host(force=args.force))
     if args.reference:

@@ -43,7 +43,6 @@ from cosim.recorder import read_csv
 from tests.corpus.shared import corpus
 
 
-
 def ssp(name: str) -> Path:
     """An SSP archive of the shared corpus (the test skips when it is not there)."""
     return corpus("ssp", f"{name}.ssp")

@@ -19,7 +19,7 @@ from cosim.fmu.host import extract, host_command, read_output, run_host
 def test_the_build_is_cached_by_content(c_host):
     assert hostmod.built_host() == c_host == hostmod.build_host()
     assert c_host.name.startswith("cosim-host-") and c_host.stat().st_size > 0
-    proc = subprocess.run([str(c_host), "--help"], capture_output=True, text=True)
+    proc = subprocess.run([str(c_host), "--help"], check=False, capture_output=True, text=True)
     assert proc.returncode == 0 and "--input-file" in proc.stdout
 
 
@@ -95,7 +95,7 @@ def test_every_fmi3_type_in_the_output_csv(own_fmus, c_host, tmp_path):
     d = extract(own_fmus / "fmi3" / "Feedthrough.fmu", tmp_path / "ft")
     out = tmp_path / "out.csv"
     proc = subprocess.run(host_command(c_host, d, start=start, stop_time=0.2, step=0.1, output_file=out),
-                          capture_output=True, text=True)
+                          check=False, capture_output=True, text=True)
     assert proc.returncode == 0, proc.stderr
     r = read_output(out)
     assert r["Int8_output"][-1] == -128 and r["Boolean_output"][-1] == 1 and r["Enumeration_output"][-1] == 3
@@ -165,7 +165,7 @@ def test_fmus_it_cannot_run_are_refused_with_the_reason(own_fmus, c_host, tmp_pa
     d = extract(own_fmus / "fmi2" / "Dahlquist.fmu", tmp_path / "d")
     for lib in (d / "binaries").rglob("*.so"):
         lib.rename(lib.with_suffix(".dll"))
-    proc = subprocess.run(host_command(c_host, d), capture_output=True, text=True)
+    proc = subprocess.run(host_command(c_host, d), check=False, capture_output=True, text=True)
     assert proc.returncode == 2 and "binaries/linux64/Dahlquist.so is not in the FMU" in proc.stderr
 
 
@@ -174,7 +174,7 @@ def test_a_failing_fmu_keeps_the_rows_before_it(own_fmus, c_host, tmp_path):
     FMU and the call that failed; an output file with the header only."""
     out = tmp_path / "out.csv"
     d = extract(own_fmus / "fmi2" / "BouncingBall.fmu", tmp_path / "bb")
-    proc = subprocess.run(host_command(c_host, d, start={"e": 1.5}, output_file=out), capture_output=True,
+    proc = subprocess.run(host_command(c_host, d, start={"e": 1.5}, output_file=out), check=False, capture_output=True,
                           text=True)
     assert proc.returncode == 1
     assert "0 <= e <= 1" in proc.stderr and "fmi2ExitInitializationMode returned Error at t = 0 s" in proc.stderr

@@ -203,7 +203,7 @@ def _job_host(exe: str, path: str, interface: str, t0: float, t1: float, h: floa
         _die_with_parent()
         try:
             import resource
-            resource.setrlimit(resource.RLIMIT_CPU, (int(math.ceil(budget)), resource.RLIM_INFINITY))
+            resource.setrlimit(resource.RLIMIT_CPU, (math.ceil(budget), resource.RLIM_INFINITY))
         except (ImportError, ValueError, OSError):
             pass  # the worker's wall-time limit still holds
 
@@ -216,7 +216,7 @@ def _job_host(exe: str, path: str, interface: str, t0: float, t1: float, h: floa
         cmd = host.host_command(exe, folder, interface=interface, start_time=t0, stop_time=t1, step=h,
                                 tolerance=rtol if interface == "me" else None, output_file=out)
         w = time.perf_counter()
-        p = subprocess.run(cmd, capture_output=True, text=True, preexec_fn=limits)
+        p = subprocess.run(cmd, check=False, capture_output=True, text=True, preexec_fn=limits)
         wall = time.perf_counter() - w
         if p.returncode == -getattr(signal, "SIGXCPU", 24):
             return {"status": f"timeout (more than {budget:g} s of CPU time)", "wall": wall}
@@ -365,7 +365,8 @@ def compare(ours: dict, ref: dict, h: float) -> tuple[float | None, dict[str, fl
 
 
 def _dahlquist_reference(ours: dict, md) -> dict | None:
-    """x(t) = x0 exp(-k t) for the Reference FMU Dahlquist (parameters from its start values)."""
+    """x(t) = x0 exp(-k t) for a model named Dahlquist (x0 = the start of x, k; e.g.
+    models/testfmus/dahlquist)."""
     if md.modelName != "Dahlquist":
         return None
     starts = {v.name: v.start for v in md.modelVariables}

@@ -22,7 +22,7 @@ from xml.etree import ElementTree as ET
 
 from .. import build, ccache
 
-__all__ = ["TESTFMUS_DIR", "model_folders", "build_test_fmu", "build_test_fmus"]
+__all__ = ["TESTFMUS_DIR", "build_test_fmu", "build_test_fmus", "model_folders"]
 
 TESTFMUS_DIR = build.MODELS_DIR / "testfmus"
 GLUE_DIR = TESTFMUS_DIR / "glue"

@@ -22,16 +22,17 @@ import subprocess
 import sys
 import tempfile
 import time
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Mapping, Sequence
+from typing import Any
 
 import numpy as np
 
 from .. import build, ccache
 
-__all__ = ["HOST_SOURCES", "build_host", "host_path", "built_host", "host_command", "extract",
-           "read_output", "run_host", "HostRun"]
+__all__ = ["HOST_SOURCES", "HostRun", "build_host", "built_host", "extract", "host_command", "host_path",
+           "read_output", "run_host"]
 
 HOST_SOURCES = build.MODELS_DIR / "host"
 _FLAGS = ["-std=c99", "-O2", "-Wall", "-Wextra", "-Wpedantic", "-Wshadow", "-Werror"]
@@ -84,7 +85,7 @@ def build_host(out_dir: Path | None = None, force: bool = False) -> Path:
     try:
         sources = [str(s) for s in _sources() if s.suffix == ".c"]
         cmd = [cc, *_FLAGS, f"-I{build.fmi_include_dir()}", *sources, "-o", tmp, *_LIBS]
-        proc = subprocess.run(cmd, capture_output=True, text=True)
+        proc = subprocess.run(cmd, check=False, capture_output=True, text=True)
         if proc.returncode != 0:
             raise build.BuildError("building cosim-host failed:\n" + " ".join(cmd) + "\n" + proc.stdout + proc.stderr)
         os.chmod(tmp, 0o755)
@@ -184,12 +185,11 @@ def run_host(fmu: str | os.PathLike, *, exe: str | os.PathLike | None = None,
             names = inputs.dtype.names
             with open(path, "w") as f:
                 f.write(",".join(names) + "\n")
-                for row in inputs:
-                    f.write(",".join(repr(float(x)) for x in row) + "\n")
+                f.writelines(",".join(repr(float(x)) for x in row) + "\n" for row in inputs)
             inputs = path
         cmd = host_command(exe, d, input_file=inputs, output_file=out, **options)
         w = time.perf_counter()
-        p = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout,
+        p = subprocess.run(cmd, check=False, capture_output=True, text=True, timeout=timeout,
                            env=None if env is None else dict(env))
         wall = time.perf_counter() - w
         result = read_output(out) if out.exists() and out.stat().st_size else None
