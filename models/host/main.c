@@ -185,6 +185,7 @@ int main(int argc, char **argv) {
     }
     int rc = simulate(&fmu, &s);
     output_close(&out);
+    free(fmu.fn);
     if (input) table_free(&table);
     md_free(&md);
     return rc;
