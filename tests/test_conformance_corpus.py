@@ -83,15 +83,23 @@ def test_the_stiff_roberts_runs_as_model_exchange(rows, own_fmus):
     assert r.host.startswith("timeout")
 
 
-def test_every_fmu_and_interface_has_a_row(rows, own_fmus, tool_rows):
-    for root, table in ((own_fmus, rows), (corpus("tools"), tool_rows)):
-        for path in sorted(root.rglob("*.fmu")):
-            md = archive.read_model_description(path)
-            rel = str(path.relative_to(root))
-            ifaces = [k for k, x in (("cs", md.coSimulation), ("me", md.modelExchange)) if x] or ["-"]
-            for i in ifaces:
-                row = table[(rel, i)]
-                assert row.tool == (md.generationTool or "") and row.fmi == md.fmiVersion
+def _table(request, which):
+    """(rows, folder) of the own test FMUs or of the shared corpus's tools/."""
+    if which == "own":
+        return request.getfixturevalue("rows"), request.getfixturevalue("own_fmus")
+    return request.getfixturevalue("tool_rows"), corpus("tools")
+
+
+@pytest.mark.parametrize("which", ["own", "tools"])
+def test_every_fmu_and_interface_has_a_row(request, which):
+    table, root = _table(request, which)
+    for path in sorted(root.rglob("*.fmu")):
+        md = archive.read_model_description(path)
+        rel = str(path.relative_to(root))
+        ifaces = [k for k, x in (("cs", md.coSimulation), ("me", md.modelExchange)) if x] or ["-"]
+        for i in ifaces:
+            row = table[(rel, i)]
+            assert row.tool == (md.generationTool or "") and row.fmi == md.fmiVersion
 
 
 def test_the_scheduled_execution_fmu_is_a_row_saying_so(rows):
@@ -100,13 +108,14 @@ def test_the_scheduled_execution_fmu_is_a_row_saying_so(rows):
     assert r.fmpy == "-" and r.host == "-"
 
 
-def test_no_fmu_is_refused_that_fmpy_runs(rows, tool_rows):
-    for table in (rows, tool_rows):
-        for (fmu, iface), r in table.items():
-            if r.fmpy == "yes":
-                assert not r.ran.startswith(FAILED), (fmu, iface, r.ran)
-                # the C host has no stiff integrator: a timeout is its budget, not a refusal
-                assert not r.host.startswith(("refused", "error")), (fmu, iface, "host", r.host)
+@pytest.mark.parametrize("which", ["own", "tools"])
+def test_no_fmu_is_refused_that_fmpy_runs(request, which):
+    table, _ = _table(request, which)
+    for (fmu, iface), r in table.items():
+        if r.fmpy == "yes":
+            assert not r.ran.startswith(FAILED), (fmu, iface, r.ran)
+            # the C host has no stiff integrator: a timeout is its budget, not a refusal
+            assert not r.host.startswith(("refused", "error")), (fmu, iface, "host", r.host)
 
 
 def _compared(table, root, iface):
@@ -118,15 +127,18 @@ def _compared(table, root, iface):
             yield fmu, r, has_outputs
 
 
-def test_co_simulation_equals_fmpy_and_the_c_host(rows, own_fmus, tool_rows):
-    # the own FMUs: the same doubles in all three importers (their fixed internal steps
-    # do not depend on how an importer rounds its step sizes)
+def test_co_simulation_of_the_own_fmus_is_the_same_in_all_importers(rows, own_fmus):
+    # the same doubles in the master, fmpy and the C host: the FMUs' fixed internal steps
+    # do not depend on how an importer rounds its step sizes
     n = 0
     for fmu, r, has_outputs in _compared(rows, own_fmus, "cs"):
         assert has_outputs and r.max_rel_diff == 0, (fmu, r.max_rel_diff)
         assert r.host_max_rel_diff == 0, (fmu, "host", r.host_max_rel_diff)
         n += 1
     assert n >= 12  # every own Co-Simulation FMU but Roberts (over its budget)
+
+
+def test_co_simulation_of_the_tools_fmus_equals_fmpy_and_the_c_host(tool_rows):
     m = 0
     for fmu, r, has_outputs in _compared(tool_rows, corpus("tools"), "cs"):
         assert r.max_rel_diff is not None or not has_outputs, fmu
@@ -138,7 +150,7 @@ def test_co_simulation_equals_fmpy_and_the_c_host(rows, own_fmus, tool_rows):
     assert m >= 8  # the tools' FMUs really were compared
 
 
-def test_model_exchange_agrees_with_a_tight_reference_and_the_c_host(rows, own_fmus, tool_rows):
+def test_model_exchange_of_the_own_fmus_agrees_with_a_tight_reference_and_the_c_host(rows, own_fmus):
     n = 0
     for fmu, r, _ in _compared(rows, own_fmus, "me"):
         if fmu == "fmi3/Roberts.fmu":
@@ -151,6 +163,9 @@ def test_model_exchange_agrees_with_a_tight_reference_and_the_c_host(rows, own_f
         assert r.host == r.ran and r.host_max_rel_diff <= ME_OWN, (fmu, r.host, r.host_max_rel_diff)
         n += 1
     assert n >= 12  # every own Model Exchange FMU but Roberts (no fmpy reference)
+
+
+def test_model_exchange_of_the_tools_fmus_agrees_with_a_tight_reference(tool_rows):
     m = 0
     for (fmu, iface), r in tool_rows.items():
         if iface == "me" and r.max_rel_diff is not None:

@@ -1,7 +1,7 @@
 """Where the shared conformance corpus is: ``$COSIM_SHARED`` or, by default,
 ``<repo>/../shared`` (a clean clone with the shared folder beside it); tests that need it
 skip, saying which path is missing, when it is not there. The project's own conformance
-FMUs and its C host, which the tests run instead of the Reference FMUs and fmusim, are
+FMUs and its C host, which the tests run FMUs in besides fmpy and the master, are
 built here: :func:`own_fmus` and :func:`host`."""
 from __future__ import annotations
 
