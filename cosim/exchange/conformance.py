@@ -203,7 +203,9 @@ def _job_host(exe: str, path: str, interface: str, t0: float, t1: float, h: floa
         _die_with_parent()
         try:
             import resource
-            resource.setrlimit(resource.RLIMIT_CPU, (math.ceil(budget), resource.RLIM_INFINITY))
+            hard = resource.getrlimit(resource.RLIMIT_CPU)[1]  # cannot be raised again
+            soft = math.ceil(budget) if hard == resource.RLIM_INFINITY else min(math.ceil(budget), hard)
+            resource.setrlimit(resource.RLIMIT_CPU, (soft, hard))
         except (ImportError, ValueError, OSError):
             pass  # the worker's wall-time limit still holds
 

@@ -185,6 +185,7 @@ typedef enum { SOLVER_EULER, SOLVER_RK45 } Solver;
 typedef struct {
     double start_time, stop_time, step; /* step: communication step / output interval [s] */
     double tolerance;                   /* relative tolerance of the ME integrator */
+    bool tolerance_defined;             /* given (option or DefaultExperiment): passed to the FMU */
     double fixed_step;                  /* ME Euler step [s] */
     Solver solver;
     /* start values: variable, cells */

@@ -16,8 +16,8 @@ static const char *USAGE =
     "  --step H                   communication step / output interval [s] (default: the\n"
     "                             DefaultExperiment's stepSize, else (stop - start) / 500)\n"
     "  --solver rk45|euler        Model Exchange integrator (default rk45: Dormand-Prince 5(4))\n"
-    "  --tolerance R              relative tolerance of rk45, also passed to the FMU (default: the\n"
-    "                             DefaultExperiment's, else 1e-6)\n"
+    "  --tolerance R              relative tolerance of rk45 (default: the DefaultExperiment's,\n"
+    "                             else 1e-6); passed to the FMU when given here or there\n"
     "  --euler-step H             step of euler [s] (default: the output interval)\n"
     "  --start NAME=VALUE         a start value (repeatable; an array: values separated by spaces)\n"
     "  --input-file CSV           inputs: a 'time' column, then one column per input (element)\n"
@@ -131,6 +131,7 @@ int main(int argc, char **argv) {
     if (!(s.stop_time > s.start_time)) return usage_error("the stop time must be after the start time%s", "");
     s.step = has_step ? step : md.has_step && md.step > 0 ? md.step : (s.stop_time - s.start_time) / 500.0;
     s.tolerance = has_tol ? tol : md.has_tolerance && md.tolerance > 0 ? md.tolerance : 1e-6;
+    s.tolerance_defined = has_tol || (md.has_tolerance && md.tolerance > 0);
     s.fixed_step = has_euler ? euler : s.step;
     s.solver = solver;
 

@@ -396,7 +396,7 @@ int simulate(Fmu *f, const Settings *s) {
             goto done;
         }
     }
-    st = f->api->enter_initialization(f, s->start_time, s->stop_time, s->tolerance, true);
+    st = f->api->enter_initialization(f, s->start_time, s->stop_time, s->tolerance, s->tolerance_defined);
     if (st >= HS_DISCARD) {
         failed(&sim, st, s->start_time);
         goto done;
