@@ -113,6 +113,10 @@ def _cmd_build(args) -> int:
             print(path)
     except ValueError as exc:  # a malformed --pack arrangement
         raise UsageError(str(exc)) from None
+    # the C host the tests and `cosim conformance` run FMUs in
+    from .fmu.host import build_host
+
+    print(build_host(force=args.force))
     if args.reference:
         print(build.write_reference())
     return 0
@@ -254,7 +258,8 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("-v", "--verbose", action="store_true", help="log FMU messages and progress details")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
 
-    p = sub.add_parser("build", help="compile models/* into fmus/*.fmu (FMI 2.0 and 3.0)")
+    p = sub.add_parser("build", help="compile models/* into fmus/*.fmu (FMI 2.0 and 3.0) and the C "
+                                     "host cosim-host (into the build cache)")
     p.add_argument("--out", help="output folder, created if missing (default: fmus/ of a source "
                                  "checkout, else the per-user cache $XDG_CACHE_HOME/cosim/fmus)")
     p.add_argument("--force", action="store_true", help="rebuild even if nothing changed")
