@@ -9,8 +9,9 @@ on the host's schedule within 1e-12, FMI 2.0 and 3.0, and the FMU's log must say
 interpreter ran the worker and why.
 
 Hosts are a parameter (:data:`HOSTS`): ``fmpy`` (``tests/_fmpy_host.py``: fmpy's
-``simulate_fmu`` in a Python process that only hosts the FMU). The project's C host
-plugs in as ``HOSTS["c"]`` (:func:`c_host`), with the same call and the same schedule.
+``simulate_fmu`` in a Python process that only hosts the FMU) and ``c``, the project's C
+host ``cosim-host`` (:func:`c_host`: no Python in the host process), with the same call
+and the same schedule.
 
 The fresh environments need pip to reach a package index (or its cache); without one
 these tests are skipped, saying so.
@@ -49,9 +50,18 @@ def fmpy_host(fmu: Path, inputs: Path, outputs: Path, env: dict, cwd: Path) -> s
 
 
 def c_host(fmu: Path, inputs: Path, outputs: Path, env: dict, cwd: Path) -> subprocess.CompletedProcess:
-    """The project's C host (models/host), same arguments and schedule as fmpy_host: to be
-    wired when it is merged (until then this host is skipped)."""
-    pytest.skip("the project's C host (models/host) is not on this branch yet")
+    """The project's C host ``cosim-host`` (models/host) under ``env -i``, on the FMU
+    extracted next to it: inputs of t_k held over [t_k, t_k+1), outputs at every 1 s
+    communication point (the schedule of fmpy_host)."""
+    from cosim.fmu.host import build_host, extract, host_command
+
+    exe = build_host()
+    folder = extract(fmu, cwd / (fmu.stem + "_extracted"))
+    stop = float(np.genfromtxt(inputs, delimiter=",", names=True)["time"][-1])
+    cmd = host_command(exe, folder, stop_time=stop, step=1.0, input_file=inputs, interpolation="hold",
+                       output_file=outputs, output_variables=list(OUT), log_level="info")
+    return subprocess.run(["env", "-i", *[f"{k}={v}" for k, v in env.items()], *cmd],
+                          cwd=cwd, capture_output=True, text=True, timeout=300, check=False)
 
 
 #: host name -> runner(fmu, inputs.csv, outputs.csv, environment, working folder)
