@@ -4,9 +4,10 @@
 Per-step costs are the best of several repetitions (wall-clock on this machine):
 
 * each block's ``step`` alone, on recorded inputs of a closed-loop LQ charge, and the
-  :class:`~cosim.control.ChargeController` stack with its C kernel
-  (``stack_us_per_step``, :mod:`cosim.control.fastpath`) and without it
-  (``stack_python_us_per_step``; ratio ``stack_kernel_speedup``);
+  :class:`~cosim.control.ChargeController` stack compiled (``stack_us_per_step``,
+  :mod:`cosim.compiled`; ``stack_compiled`` 1 if it is) and its Python source run
+  uncompiled (``stack_python_us_per_step``, measured in a process with
+  ``COSIM_PURE_PYTHON=1``; ratio ``stack_kernel_speedup``);
 * the whole closed loop through the master: plant FMU + estimator + observer + decision
   maker + LQ + recorder, (a) as the one-block :class:`~cosim.control.ChargeController`
   stack (``closed_loop_us_per_step``) and (b) as five separate blocks wired by the
@@ -23,13 +24,24 @@ Per-step costs are the best of several repetitions (wall-clock on this machine):
 """
 from __future__ import annotations
 
+import os
+import subprocess
+import sys
 import time
 from pathlib import Path
 
 import numpy as np
 
-from cosim.control import (DEFAULT_MODEL, CCCVCharger, ChargeController, DecisionMaker,
-                           FaultTolerantController, GainTable, LQCharger, LQDesign)
+from cosim.control import (
+    DEFAULT_MODEL,
+    CCCVCharger,
+    ChargeController,
+    DecisionMaker,
+    FaultTolerantController,
+    GainTable,
+    LQCharger,
+    LQDesign,
+)
 from cosim.control.stack import SEPARATE_BLOCKS_WIRING
 from cosim.estimation import SlidingModeFaultObserver, StateEstimator
 
@@ -74,6 +86,28 @@ def _record_inputs(table, n=900):
         v_c = a * v_c + b * I_cmd
         I = I_cmd
     return us
+
+
+def _stack_us(table, us) -> float:
+    """The stack's cost per step [us] on recorded inputs (construction and start
+    included, as for the blocks)."""
+    def go():
+        b = ChargeController(table=table)
+        b.start(0.0, us[0])
+        for k in range(len(us)):
+            b.step(float(k), 1.0, us[k])
+    return _best_us(go, len(us))
+
+
+def _stack_python_us() -> float:
+    """``_stack_us`` of the uncompiled stack: the stack is compiled or not per process
+    (:mod:`cosim.compiled`), so it is measured in a process with COSIM_PURE_PYTHON=1."""
+    env = dict(os.environ, COSIM_PURE_PYTHON="1")
+    out = subprocess.run([sys.executable, __file__, "stack_us_per_step"], env=env,
+                         capture_output=True, text=True, timeout=600, check=False)
+    if out.returncode != 0:
+        raise RuntimeError(f"the uncompiled stack's benchmark failed:\n{out.stderr}")
+    return float(out.stdout.split()[-1])
 
 
 def _system(path, table, separate: bool):
@@ -253,9 +287,10 @@ def run(print_fn=print) -> dict:
     emit("mode2_us_per_step", blk(FaultTolerantController,
                                   lambda k: (us[k][0], us[k][1], us[k][2], 0.8, -0.01, M.theta0,
                                              M.R0, 3.0)), "us")
-    emit("stack_us_per_step", blk(lambda: ChargeController(table=table), lambda k: us[k]), "us")
-    # the same stack without its C kernel (cosim.control.fastpath): the Python reference
-    py_us = blk(lambda: ChargeController(table=table, fast=False), lambda k: us[k])
+    emit("stack_compiled", 1.0 if ChargeController(table=table).compiled else 0.0, "")
+    emit("stack_us_per_step", _stack_us(table, us), "us")
+    # the same stack's Python source, uncompiled: the reference
+    py_us = _stack_python_us()
     emit("stack_python_us_per_step", py_us, "us")
     emit("stack_kernel_speedup", py_us / res["stack_us_per_step"], "")
 
@@ -276,4 +311,8 @@ def run(print_fn=print) -> dict:
 
 
 if __name__ == "__main__":
-    run()
+    if sys.argv[1:] == ["stack_us_per_step"]:  # one figure, for _stack_python_us
+        gains = GainTable(LQDesign(M))
+        print(_stack_us(gains, _record_inputs(gains)))
+    else:
+        run()

@@ -1,7 +1,7 @@
 """Build a C source of this package once into a per-user cache and return its path.
 
 Used by the futex handshake (:mod:`cosim.handshake`, a plain shared library) and the
-controller's per-tick kernel (:mod:`cosim.control.fastpath`, a CPython extension). The
+compiled controller stack (:mod:`cosim.compiled`, CPython extensions). The
 library is compiled with the system C compiler (``CC``, default ``cc``) into
 ``COSIM_CACHE_DIR`` (default ``$XDG_CACHE_HOME/cosim`` or ``~/.cache/cosim``), named by a
 hash of its source, the compile command and the platform, and written atomically, so

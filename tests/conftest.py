@@ -1,5 +1,6 @@
 """Shared fixtures: the plant FMUs are built once per test session (cosim build)."""
 import pytest
+from _pure import PurePython
 
 from cosim import build
 
@@ -20,3 +21,11 @@ def battery_fmu(battery_fmus):
 def battery_fmu3(battery_fmus):
     """Path of the FMI 3.0 plant FMU (Co-Simulation + Model Exchange)."""
     return battery_fmus["3.0"]
+
+
+@pytest.fixture(scope="session")
+def pure_python():
+    """A worker process with the controller stack uncompiled (tests/_pure.py)."""
+    worker = PurePython()
+    yield worker
+    worker.close()

@@ -192,36 +192,43 @@ def NOMINAL_PATH():
     return cell_file_path("lfp_1p1ah.toml")
 
 
-def test_the_c_kernel_steps_a_model_with_hysteresis_to_the_same_bits():
-    """The controller's C kernel carries the hysteresis state too: a charge of the project
-    cell's curve with a 15 mV hysteresis, started on the discharge branch, gives the same
-    doubles in the kernel and in Python (commands and the estimator's h, var_h, SOC)."""
-    from cosim.control import ChargeController, fastpath
+def _hysteresis_charge(m):
+    """A charge of a cell with hysteresis, started on the discharge branch: the commands
+    and the estimator's (h, var_h, SOC, theta, P), and whether the stack was compiled."""
+    from cosim.control import ChargeController
 
-    if not fastpath.available():
-        pytest.skip(f"C kernel unavailable: {fastpath.unavailable_reason()}")
-    m = CellModel(dataclasses.replace(NOMINAL, hysteresis_V=0.015, hysteresis_gamma=120.0,
-                                      ocv_error_V=1e-3))
     rng = np.random.default_rng(3)
     noise = rng.standard_normal((700, 2))
-    runs = {}
-    for fast in (False, True):
-        c = ChargeController("charger", model=m, mode1="lq", fast=fast)
-        soc, v_c, h, T, I = 0.4, 0.0, -1.0, m.T_ambient, 0.0
-        a, b = m.rc_factors(1.0)
-        c.start(0.0, (0.0, m.ocv(soc) + m.hyst_M * h, T))
-        assert c.kernel_active is fast
-        out = []
-        for k in range(700):
-            V = m.ocv(soc) + m.hyst_M * h - v_c - I * m.R0 + 1e-3 * noise[k, 0]
-            y = c.step(float(k), 1.0, (I, V, T + 0.1 * noise[k, 1]))
-            out.append(y)
-            I = y[0]
-            a_h = math.exp(-m.hyst_gamma * m.theta0 * abs(I))
-            h = a_h * h + (1.0 - a_h) * (-1.0 if I > 0.0 else 1.0)
-            soc -= m.theta0 * I
-            v_c = a * v_c + b * I
-        e = c.estimator
-        runs[fast] = (np.array(out, float).tobytes(), (e.h, e.var_h, e.soc, e.theta, e.P))
-    assert runs[True] == runs[False]
-    assert runs[False][1][0] > 0.9  # the charge moved the estimate onto the charge branch
+    c = ChargeController("charger", model=m, mode1="lq")
+    soc, v_c, h, T, I = 0.4, 0.0, -1.0, m.T_ambient, 0.0
+    a, b = m.rc_factors(1.0)
+    c.start(0.0, (0.0, m.ocv(soc) + m.hyst_M * h, T))
+    out = []
+    for k in range(700):
+        V = m.ocv(soc) + m.hyst_M * h - v_c - I * m.R0 + 1e-3 * noise[k, 0]
+        y = c.step(float(k), 1.0, (I, V, T + 0.1 * noise[k, 1]))
+        out.append(y)
+        I = y[0]
+        a_h = math.exp(-m.hyst_gamma * m.theta0 * abs(I))
+        h = a_h * h + (1.0 - a_h) * (-1.0 if I > 0.0 else 1.0)
+        soc -= m.theta0 * I
+        v_c = a * v_c + b * I
+    e = c.estimator
+    return np.array(out, float).tobytes(), (e.h, e.var_h, e.soc, e.theta, e.P), c.compiled
+
+
+def test_the_compiled_stack_steps_a_model_with_hysteresis_to_the_same_bits(pure_python):
+    """The compiled stack carries the hysteresis state too: a charge of the project cell's
+    curve with a 15 mV hysteresis, started on the discharge branch, gives the same doubles
+    compiled and uncompiled (commands and the estimator's h, var_h, SOC)."""
+    from cosim import compiled
+
+    if not compiled.available():
+        pytest.skip(f"the compiled stack is unavailable: {compiled.unavailable_reason()}")
+    m = CellModel(dataclasses.replace(NOMINAL, hysteresis_V=0.015, hysteresis_gamma=120.0,
+                                      ocv_error_V=1e-3))
+    fast = _hysteresis_charge(m)
+    pure = pure_python.call(_hysteresis_charge, m)
+    assert fast[2] is True and pure[2] is False
+    assert fast[:2] == pure[:2]
+    assert pure[1][0] > 0.9  # the charge moved the estimate onto the charge branch

@@ -29,6 +29,7 @@ import os
 from pathlib import Path
 
 from cosim.cell import NOMINAL, Cell, load_cell
+from cosim.typed import Typed
 
 #: Environment variable naming the controller's default cell file (``cosim run/simulate
 #: --cell PATH`` sets it, so that worker processes of a sweep inherit it). The plant FMUs
@@ -36,11 +37,12 @@ from cosim.cell import NOMINAL, Cell, load_cell
 CELL_ENV = "COSIM_CELL"
 
 
-class CellModel:
+class CellModel(Typed):
     """Scalar, allocation-free view of a :class:`~cosim.cell.Cell` for Python blocks.
 
     Tables are linearly interpolated on the cell's evenly spaced SOC grid exactly as
     :meth:`Cell.ocv` / :meth:`Cell.mu` (and the C plant) do; SOC is clamped to [0, 1].
+    Compiled with the stack (C types in ``cellmodel.pxd``, see :mod:`cosim.compiled`).
     """
 
     def __init__(self, cell: Cell | str | os.PathLike = NOMINAL):
@@ -93,73 +95,48 @@ class CellModel:
         return rate * self.one_C
 
     # --- tables -----------------------------------------------------------------------
-    # ocv, mu, slope, ocv3 and ocv_mu are closures built in _build_lookups (instance
-    # attributes, all constants bound as default arguments): each segment k of the table
-    # is stored as intercept + slope * SOC, so a lookup is a clamp, an int() and one
-    # multiply-add (~0.15 us instead of ~0.6 us for a method reading attributes).
+    # Each segment k of a table is stored as intercept + slope * SOC, so that a lookup is
+    # a clamp, an int() and one multiply-add (the estimator does three per tick).
     def _build_lookups(self):
-        inv, n2 = self.inv_soc_step, self.n_table - 2
         g = self.soc_grid
-        so, sm = self.ocv_slope, self.mu_slope
-        ao = [self.ocv_tab[k] - g[k] * so[k] for k in range(n2 + 1)]
-        am = [self.mu_tab[k] - g[k] * sm[k] for k in range(n2 + 1)]
+        self._n2 = self.n_table - 2  # index of the last segment
+        self._ao = [self.ocv_tab[k] - g[k] * self.ocv_slope[k] for k in range(self._n2 + 1)]
+        self._am = [self.mu_tab[k] - g[k] * self.mu_slope[k] for k in range(self._n2 + 1)]
 
-        def ocv(soc, ao=ao, so=so, inv=inv, n2=n2):
-            """OCV(SOC) [V], Eq. (3); SOC clamped to [0, 1]."""
-            s = 0.0 if soc < 0.0 else (1.0 if soc > 1.0 else soc)
-            k = int(s * inv)
-            if k > n2:
-                k = n2
-            return ao[k] + so[k] * s
+    def _segment(self, soc: float) -> tuple[float, int]:
+        """(SOC clamped to [0, 1], index of its table segment); ValueError for a NaN."""
+        s = 0.0 if soc < 0.0 else (1.0 if soc > 1.0 else soc)
+        if s != s:
+            raise ValueError("the controller's cell model was asked for a table value at "
+                             "SOC = nan")
+        k = int(s * self.inv_soc_step)
+        return s, (k if k < self._n2 else self._n2)
 
-        def mu(soc, am=am, sm=sm, inv=inv, n2=n2):
-            """Entropic coefficient mu(SOC) = dOCV/dT [V/K], Eq. (4)."""
-            s = 0.0 if soc < 0.0 else (1.0 if soc > 1.0 else soc)
-            k = int(s * inv)
-            if k > n2:
-                k = n2
-            return am[k] + sm[k] * s
+    def _on_segment(self, intercepts: list, slopes: list, soc: float) -> float:
+        """intercepts[k] + slopes[k] * SOC on the segment k of SOC (clamped to [0, 1])."""
+        s, k = self._segment(soc)
+        a, b = intercepts[k], slopes[k]  # C doubles, compiled (cellmodel.pxd)
+        return a + b * s
 
-        def slope(soc, so=so, inv=inv, n2=n2):
-            """dOCV/dSOC of the table segment containing SOC [V]."""
-            s = 0.0 if soc < 0.0 else (1.0 if soc > 1.0 else soc)
-            k = int(s * inv)
-            if k > n2:
-                k = n2
-            return so[k]
+    def ocv(self, soc: float) -> float:
+        """OCV(SOC) [V], Eq. (3); SOC clamped to [0, 1]."""
+        return self._on_segment(self._ao, self.ocv_slope, soc)
 
-        def ocv3(soc, d, ao=ao, so=so, inv=inv, n2=n2):
-            """(OCV(SOC - d), OCV(SOC), OCV(SOC + d)) [V] (estimator hot path)."""
-            s = soc - d
-            s = 0.0 if s < 0.0 else (1.0 if s > 1.0 else s)
-            k = int(s * inv)
-            if k > n2:
-                k = n2
-            vm = ao[k] + so[k] * s
-            s = 0.0 if soc < 0.0 else (1.0 if soc > 1.0 else soc)
-            k = int(s * inv)
-            if k > n2:
-                k = n2
-            v0 = ao[k] + so[k] * s
-            s = soc + d
-            s = 0.0 if s < 0.0 else (1.0 if s > 1.0 else s)
-            k = int(s * inv)
-            if k > n2:
-                k = n2
-            return vm, v0, ao[k] + so[k] * s
+    def mu(self, soc: float) -> float:
+        """Entropic coefficient mu(SOC) = dOCV/dT [V/K], Eq. (4)."""
+        return self._on_segment(self._am, self.mu_slope, soc)
 
-        def ocv_mu(soc, ao=ao, so=so, am=am, sm=sm, inv=inv, n2=n2):
-            """(OCV(SOC) [V], mu(SOC) [V/K]) (observer hot path)."""
-            s = 0.0 if soc < 0.0 else (1.0 if soc > 1.0 else soc)
-            k = int(s * inv)
-            if k > n2:
-                k = n2
-            return ao[k] + so[k] * s, am[k] + sm[k] * s
+    def slope(self, soc: float) -> float:
+        """dOCV/dSOC of the table segment containing SOC [V]."""
+        return self.ocv_slope[self._segment(soc)[1]]
 
-        self.ocv, self.mu, self.slope, self.ocv3, self.ocv_mu = ocv, mu, slope, ocv3, ocv_mu
-        #: the same segments for the controller's C kernel (:mod:`cosim.control.fastpath`):
-        #: OCV and mu intercepts and slopes per segment, 1/spacing, last segment index
-        self.segments = (tuple(ao), tuple(so), tuple(am), tuple(sm), inv, n2)
+    def ocv3(self, soc: float, d: float) -> tuple[float, float, float]:
+        """(OCV(SOC - d), OCV(SOC), OCV(SOC + d)) [V] (estimator hot path)."""
+        return self.ocv(soc - d), self.ocv(soc), self.ocv(soc + d)
+
+    def ocv_mu(self, soc: float) -> tuple[float, float]:
+        """(OCV(SOC) [V], mu(SOC) [V/K]) (observer hot path)."""
+        return self.ocv(soc), self.mu(soc)
 
     def secant_slope(self, soc: float, half_width: float) -> float:
         """(OCV(SOC + w) - OCV(SOC - w)) / (2 w) [V]: the slope seen by a spread of SOC.

@@ -7,11 +7,12 @@ service); :meth:`DecisionMaker.reset` re-arms it.
 from __future__ import annotations
 
 from cosim.blocks import Block
+from cosim.typed import Typed
 
 MODE_CHARGE, MODE_FAULT = 1.0, 2.0
 
 
-class DecisionMaker(Block):
+class DecisionMaker(Typed, Block):
     """Inputs: ``f_hat`` [W]. Outputs: ``mode`` (1 = fast charging, 2 = fault-tolerant).
 
     Parameters: ``f_th`` detection threshold [W] (Sec. 4.3: 2 W).

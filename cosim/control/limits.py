@@ -72,12 +72,13 @@ from __future__ import annotations
 import math
 
 from cosim.control.cellmodel import CellModel, DEFAULT_MODEL
+from cosim.typed import Typed
 
 #: time constant of the measured-voltage bias, in control periods (module docstring)
 BIAS_PERIODS = 5.0
 
 
-class CurrentLimiter:
+class CurrentLimiter(Typed):
     """Bounds on the next current command from V, I and T limits.
 
     Parameters

@@ -92,11 +92,14 @@ from cosim.blocks import Block
 from cosim.cell import AgingCoefficients
 from cosim.control.cellmodel import CellModel, DEFAULT_MODEL
 from cosim.control.limits import CurrentLimiter
+from cosim.typed import Typed
 
 N_X = 4  # states of Eq. (10)
 N_D = 3  # disturbances d = [SOC_r, T, DOD]
 #: design charge rate of the default weights [C]: between the 1C and 2C CC-CV baselines
 DESIGN_C_RATE = 1.45
+# compiled, ``math`` is C's libm (lq.pxd), which has no math.inf or math.nan
+_INF, _NAN = float("inf"), float("nan")
 
 
 # ----------------------------------------------------------------------------------------
@@ -349,6 +352,8 @@ class LQDesign:
 def _uniform_index(x: float, x0: float, inv_h: float, n: int) -> tuple[int, float]:
     """Cell index k and weight w in [0, 1] of x on a uniform grid x0 + k/inv_h (clamped)."""
     s = (x - x0) * inv_h
+    if s != s:
+        raise ValueError(f"gain table: no index on its uniform grid for {x!r}")
     if s <= 0.0:
         return 0, 0.0
     k = int(s)
@@ -484,7 +489,7 @@ class GainTable:
         return sl
 
 
-class GainSlice:
+class GainSlice(Typed):
     """The gain table at fixed (theta, DOD, SOC_r), as plain lists for the hot path.
 
     ``gains(T, tau)`` interpolates bilinearly over (T, log-tau) with float arithmetic
@@ -548,10 +553,12 @@ class GainSlice:
         elif self.nT > 1:
             j, v = _uniform_index(T, self.T0, self.inv_hT, self.nT)
             r0, r1 = self.k2[j], self.k2[j + 1]
-            K2 = (1.0 - v) * (w0 * r0[k] + w * r0[k + 1]) + v * (w0 * r1[k] + w * r1[k + 1])
+            c00, c01, c10, c11 = r0[k], r0[k + 1], r1[k], r1[k + 1]  # C doubles (lq.pxd)
+            K2 = (1.0 - v) * (w0 * c00 + w * c01) + v * (w0 * c10 + w * c11)
         else:
             r0 = self.k2[0]
-            K2 = w0 * r0[k] + w * r0[k + 1]
+            c00, c01 = r0[k], r0[k + 1]
+            K2 = w0 * c00 + w * c01
         return k1, K2
 
     def plan(self, x, T: float) -> float:
@@ -576,7 +583,7 @@ class GainSlice:
 # ----------------------------------------------------------------------------------------
 # the Mode 1 block
 # ----------------------------------------------------------------------------------------
-class LQCharger(Block):
+class LQCharger(Typed, Block):
     """Mode 1: health-adaptive LQ fast charging with gain scheduling and charger limits.
 
     Inputs: ``I`` [A] (applied current, the one V_t was measured with), ``V_t`` [V],
@@ -639,12 +646,12 @@ class LQCharger(Block):
 
     def reset(self):
         self.done = False
-        self.slice: GainSlice | None = None
-        self.t_plan = -math.inf
+        self.slice = None  # the GainSlice of the last step
+        self.t_plan = -_INF
         self.tf_plan = 0.0
         self.tau_go = 0.0
         self.I_lq = 0.0
-        self._soc_last = math.nan
+        self._soc_last = _NAN
         self._drift = 0.0
         self.limiter.reset()
 
@@ -674,7 +681,7 @@ class LQCharger(Block):
         if soc_last == soc_last:
             self._drift += soc - (soc_last + (-theta * I * dt))
             if abs(self._drift) > self.replan_soc:
-                self.t_plan = -math.inf
+                self.t_plan = -_INF
         self._soc_last = soc
         th = self.theta_lo if theta < self.theta_lo else (
             self.theta_hi if theta > self.theta_hi else theta)
@@ -683,7 +690,7 @@ class LQCharger(Block):
             # slices on a theta lattice of spacing theta_reslice, cached on the table
             sl = self.table.lattice_slice(th, self.theta_reslice, self.dod, self.soc_r)
             if self.slice is None:
-                self.t_plan = -math.inf  # first slice of this charge: plan now
+                self.t_plan = -_INF  # first slice of this charge: plan now
             self.slice = sl
         if self.schedule == "time_to_go":
             tau = self.tf_plan - (t - self.t_plan)
@@ -696,7 +703,7 @@ class LQCharger(Block):
             if tau < 0.0:
                 tau = 0.0
         else:
-            if self.t_plan == -math.inf:
+            if self.t_plan == -_INF:
                 self.tf_plan = sl.plan((x1, v_c, theta, R), T)
                 self.t_plan = t
             tau = self.tf_plan

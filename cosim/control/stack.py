@@ -17,9 +17,8 @@ Order within one tick t (inputs measured at t, commands held over [t, t + dt)):
 3. Mode 1 or Mode 2 command (I_cmd, T_inf_cmd);
 4. observer: Eqs. (8)-(9) over [t, t + dt) with T(t) and the commands just decided.
 
-Speed: a Mode 1 (LQ) tick is run by a C transcription of these components when it can be
-built (:mod:`cosim.control.fastpath`; same results to the last bit, ~10x faster); the
-components, read through the controller's properties, always show the current state.
+Speed: where a C compiler exists, this module and the components' are compiled from
+this same source (:mod:`cosim.compiled`; same doubles, about 10x faster).
 """
 from __future__ import annotations
 
@@ -27,16 +26,15 @@ import math
 
 from cosim.blocks import Block
 from cosim.cell import AgingCoefficients
-from cosim.control import fastpath
+from cosim.compiled import is_compiled, unavailable_reason
 from cosim.control.cccv import CCCVCharger
 from cosim.control.cellmodel import CellModel, DEFAULT_MODEL
 from cosim.control.decision import DecisionMaker, MODE_CHARGE
 from cosim.control.fault_tolerant import FaultTolerantController
-from cosim.control.limits import CurrentLimiter
 from cosim.control.lq import GainTable, LQCharger, LQDesign, LQWeights
 from cosim.estimation.ekf import StateEstimator
 from cosim.estimation.fault_observer import SlidingModeFaultObserver
-
+from cosim.typed import Typed
 
 #: Connections of the same stack composed of separate blocks named ``est``
 #: (StateEstimator), ``obs`` (SlidingModeFaultObserver), ``dec`` (DecisionMaker) and
@@ -53,28 +51,7 @@ SEPARATE_BLOCKS_WIRING = (
     ("lq.T_inf_cmd", "plant.T_inf"),
 )
 
-class _Component:
-    """A component of the stack, read and set through the controller: the C kernel's
-    state is brought back into the Python objects first (see ChargeController)."""
-
-    def __init__(self, doc: str):
-        self.__doc__ = doc
-
-    def __set_name__(self, owner, name):
-        self.attr = "_" + name
-
-    def __get__(self, ctrl, owner=None):
-        if ctrl is None:
-            return self
-        ctrl._own()
-        return getattr(ctrl, self.attr)
-
-    def __set__(self, ctrl, value):
-        ctrl._own()
-        setattr(ctrl, self.attr, value)
-
-
-class ChargeController(Block):
+class ChargeController(Typed, Block):
     """Safe, health-adaptive charging controller (Fig. 3) as a single block.
 
     Inputs: ``I`` [A] (measured applied current, > 0 discharge), ``V_t`` [V], ``T`` [K].
@@ -92,14 +69,13 @@ class ChargeController(Block):
     weights, table : LQ weights (default :meth:`LQWeights.for_model`) or a prebuilt
         :class:`GainTable` (shared across runs; it must be designed for the same model).
     estimator, observer, mode2 : keyword dicts for the components' constructors.
-    fast : None (default) runs Mode 1 LQ ticks in the C kernel of
-        :mod:`cosim.control.fastpath` when it can be built (``COSIM_PURE_PYTHON=1``
-        disables it), True requires it (RuntimeError saying why not), False runs Python
-        only. The results are the same to the last bit.
+    fast : None (default) runs the stack compiled where it is (:mod:`cosim.compiled`;
+        ``COSIM_PURE_PYTHON=1`` turns that off for the process); True requires the
+        compiled stack, False the Python one (RuntimeError saying why not). The results
+        are the same to the last bit.
 
     The components (``estimator``, ``observer``, ``decision``, ``mode1``, ``mode2``) are
-    properties: reading one brings the kernel's state back into the Python objects. Read
-    them through the controller again after further ticks.
+    plain attributes; compiled, they must be instances of their classes (or subclasses).
     """
 
     inputs = ("I", "V_t", "T")
@@ -120,8 +96,12 @@ class ChargeController(Block):
                  observer: dict | None = None, mode2: dict | None = None,
                  lq: dict | None = None, cell=None, fast: bool | None = None):
         super().__init__(name, period)
-        self._kernel = None
         self.fast = fast
+        if fast is not None and fast != self.compiled:
+            why = (unavailable_reason() if fast else
+                   "the stack is compiled in this process (set COSIM_PURE_PYTHON=1 before "
+                   "cosim is imported to run its Python source)")
+            raise RuntimeError(f"controller {name!r}: fast={fast}, but {why}")
         if cell is not None:
             model = CellModel(cell)
         self.m = model
@@ -146,145 +126,56 @@ class ChargeController(Block):
         self.T_inf_nominal = model.T_ambient
         self.initial_outputs = (0.0, self.T_inf_nominal, MODE_CHARGE, 0.0)
 
-    # --- the components, always current (see the class docstring) -----------------------
-    def _own(self):
-        """Bring the kernel's state into the Python objects (they become the state)."""
-        k = self._kernel
-        if k is not None and k.kernel_owns:
-            self._kernel_pull()
-
-    estimator = _Component("the StateEstimator")
-    observer = _Component("the SlidingModeFaultObserver")
-    decision = _Component("the DecisionMaker")
-    mode1 = _Component("Mode 1: the LQCharger or CCCVCharger")
-    mode2 = _Component("Mode 2: the FaultTolerantController")
-
     # --- Block --------------------------------------------------------------------------
     def start(self, t0, u):
-        self._own()
-        self._estimator.start(t0, u)
-        self._observer.start(t0, u)
-        self._decision.start(t0, u)
-        self._mode1.start(t0, u)
-        self._mode2.start(t0, u)
-        self._install_kernel()
+        self.estimator.start(t0, u)
+        self.observer.start(t0, u)
+        self.decision.start(t0, u)
+        self.mode1.start(t0, u)
+        self.mode2.start(t0, u)
         return self.initial_outputs
 
     def step(self, t, dt, u):
-        """One tick in Python (the reference; :meth:`start` may put the C kernel's
-        ``step``, which computes the same, in its place on this instance)."""
-        return self._python_step(t, dt, u)
-
-    def _python_step(self, t, dt, u):
         I, V_t, T = u[0], u[1], u[2]
         if not (math.isfinite(I) and math.isfinite(V_t) and math.isfinite(T)):
             # refuse before any state changes: a NaN would stay in the estimates for good
             # (a NaN f_hat never exceeds f_th: fault detection would be off)
-            bad = ", ".join(f"{n} = {x!r}" for n, x in zip(self.inputs, (I, V_t, T))
-                            if not math.isfinite(x))
-            raise ValueError(f"controller {self.name!r}: non-finite measurement at "
-                             f"t = {t} s: {bad}")
-        est = self._estimator
+            self._refuse(t, (I, V_t, T))
+        est = self.estimator
         est.update(dt, I, V_t)
         soc, v_c, theta, R = est.soc, est.v_c, est.theta, est.R
-        observer = self._observer
+        observer = self.observer
         f_hat = observer.f_hat
-        mode = self._decision.decide(t, f_hat)
+        mode = self.decision.decide(t, f_hat)
         if mode == MODE_CHARGE:
             if self.mode1_kind == "lq":
-                I_cmd = self._mode1.command(t, I, V_t, T, soc, v_c, theta, R, dt)
+                lq = self.mode1
+                I_cmd = lq.command(t, I, V_t, T, soc, v_c, theta, R, dt)
             else:
-                I_cmd = self._mode1.step(t, dt, (I, V_t, T, soc))[0]
+                I_cmd = self.mode1.step(t, dt, (I, V_t, T, soc))[0]
             T_inf = self.T_inf_nominal
         else:
-            I_cmd, T_inf = self._mode2.command(I, V_t, T, soc, v_c, theta, R, f_hat)
-            if self._kernel is not None:  # Mode 2 is latched: Python from now on
-                self._kernel.python_only = True
+            I_cmd, T_inf = self.mode2.command(I, V_t, T, soc, v_c, theta, R, f_hat)
         observer.advance(dt, I_cmd, V_t, T, T_inf, soc, (I_cmd - I) * R)
         return (I_cmd, T_inf, mode, f_hat)
 
-    def finish(self):
-        self._own()
+    def _refuse(self, t: float, u: tuple[float, float, float]):
+        bad = ", ".join(f"{n} = {x!r}" for n, x in zip(self.inputs, u) if not math.isfinite(x))
+        raise ValueError(f"controller {self.name!r}: non-finite measurement at t = {t} s: {bad}")
 
-    # --- the C kernel (cosim.control.fastpath) ------------------------------------------
-    def _kernel_refusal(self) -> str | None:
-        """Why this controller's ticks cannot run in the kernel (None: they can)."""
-        if type(self).step is not ChargeController.step:
-            return f"{type(self).__name__} overrides step"
-        if self.mode1_kind != "lq":
-            return f"Mode 1 is {self.mode1_kind!r} (the kernel runs the LQ charger)"
-        kinds = ((self._estimator, StateEstimator), (self._observer, SlidingModeFaultObserver),
-                 (self._decision, DecisionMaker), (self._mode1, LQCharger),
-                 (self._mode1.limiter, CurrentLimiter))
-        for obj, cls in kinds:
-            if type(obj) is not cls:
-                return f"a component is a {type(obj).__name__}, not a {cls.__name__}"
-        for obj in (self._estimator, self._observer, self._mode1, self._mode1.limiter):
-            if obj.m is not self.m:
-                return "the components are designed from different cell models"
-        if not fastpath.available():
-            return fastpath.unavailable_reason()
-        return None
-
-    def _install_kernel(self):
-        """Step with the kernel from now on, if allowed and possible (see ``fast``)."""
-        self.__dict__.pop("step", None)
-        if self._kernel is not None:
-            self._kernel.bind(None)
-            self._kernel = None
-        if self.fast is False:
-            return
-        why = self._kernel_refusal()
-        if why is not None:
-            if self.fast:
-                raise RuntimeError(f"controller {self.name!r}: fast=True, but its ticks "
-                                   f"cannot run in the C kernel: {why}")
-            return
-        k = fastpath.new_kernel()
-        k.bind(self)
-        self._kernel = k
-        self.step = k.step  # the master binds block.step after start
+    @property
+    def compiled(self) -> bool:
+        """True if this controller runs compiled (:mod:`cosim.compiled`)."""
+        return is_compiled(ChargeController)
 
     @property
     def kernel_active(self) -> bool:
-        """True while the C kernel steps this controller (after :meth:`start`)."""
-        return self._kernel is not None and not self._kernel.python_only
-
-    def _kernel_push(self):
-        """The Python objects' state into the kernel (called by the kernel)."""
-        sl = self._mode1.slice
-        self._kernel.load(fastpath.state_of(self), self.m.segments,
-                          None if sl is None else fastpath.slice_info(sl))
-
-    def _kernel_pull(self):
-        """The kernel's state into the Python objects (called by the kernel and _own)."""
-        k = self._kernel
-        values, sl = k.dump()
-        fastpath.set_state(self, values, sl)
-        k.kernel_owns = False
-
-    def _kernel_slice(self, theta: float) -> tuple:
-        """The gain-table slice for theta, for the kernel (LQCharger.command)."""
-        q = self._mode1
-        return fastpath.slice_info(q.table.lattice_slice(theta, q.theta_reslice, q.dod, q.soc_r))
-
-    def __getstate__(self):
-        self._own()
-        d = dict(self.__dict__)
-        d.pop("step", None)
-        d["_kernel"] = None
-        return d
-
-    def __setstate__(self, d):
-        self.__dict__.update(d)
+        """The same as :attr:`compiled` (its name from when a C kernel ran the ticks)."""
+        return self.compiled
 
     # convenient views for recording / tests
     @property
     def estimates(self) -> tuple[float, float, float, float]:
-        """(SOC, V_c, theta, R) of the estimator (read without a state sync)."""
-        k = self._kernel
-        if k is not None and k.kernel_owns:
-            g, i = k.get, fastpath.INDEX
-            return g(i["e_soc"]), g(i["e_v_c"]), g(i["e_theta"]), g(i["e_R"])
-        e = self._estimator
+        """(SOC, V_c, theta, R) of the estimator."""
+        e = self.estimator
         return e.soc, e.v_c, e.theta, e.R

@@ -112,6 +112,7 @@ import math
 
 from cosim.blocks import Block
 from cosim.control.cellmodel import CellModel, DEFAULT_MODEL
+from cosim.typed import Typed
 
 _SQRT3 = math.sqrt(3.0)
 #: SOC span over which the OCV model error decorrelates (point 4 of the docstring): a
@@ -130,9 +131,10 @@ SOC_RESOLUTION = 0.01
 #: delta/Delta_SOC, so only an SOC resolved to 0.001 can improve on the cell file
 THETA_SOC_RESOLUTION = 0.001
 _W0, _W1 = 2.0 / 3.0, 1.0 / 6.0  # 3-point Gauss-Hermite weights
+_NAN = float("nan")  # compiled, ``math`` is C's libm (ekf.pxd), which has no math.nan
 
 
-class StateEstimator(Block):
+class StateEstimator(Typed, Block):
     """SOC, V_c, theta and R from measured current and terminal voltage.
 
     Inputs: ``I`` [A] (applied over the interval ending at this tick, > 0 discharge),
@@ -206,12 +208,12 @@ class StateEstimator(Block):
         self.hyst_gamma = model.hyst_gamma
         self.theta_lo, self.theta_hi = 0.5 * model.theta0, 2.0 * model.theta0
         self.R_lo, self.R_hi = 0.2 * model.R0, 5.0 * model.R0
-        self._dt_cached = None
+        self._dt_cached = _NAN  # the step of the cached prediction constants
         self.reset()
 
     # --- state --------------------------------------------------------------------------
     def reset(self):
-        self.soc = self.soc_init if self.soc_init is not None else math.nan
+        self.soc = self.soc_init if self.soc_init is not None else _NAN
         self.v_c = self.v_c0
         # covariance of [SOC, V_c, theta]: (p11, p12, p13, p22, p23, p33)
         self.P = (self.sigma_soc0 ** 2, 0.0, 0.0, self.sigma_vc0 ** 2, 0.0, self.p_theta0)
@@ -252,7 +254,6 @@ class StateEstimator(Block):
         (Written with local variables only: it runs every second for hours.)
         """
         m = self.m
-        ocv = m.ocv
         soc, v_c, theta, R = self.soc, self.v_c, self.theta, self.R
         if soc != soc:  # first sample, no prior: OCV inversion (rest assumed)
             soc = m.soc_from_ocv(V_t + I * R)
@@ -295,7 +296,7 @@ class StateEstimator(Block):
             dI = I - I_prev
             if dI >= self.dI_min or dI <= -self.dI_min:
                 # model change of OCV - V_c over the step (no R), from the previous posterior
-                dE = (ocv(soc) - v_c) - (ocv(soc_prev) - v_prev) + M * (hy - hy_prev)
+                dE = (m.ocv(soc) - v_c) - (m.ocv(soc_prev) - v_prev) + M * (hy - hy_prev)
                 y_R = (V_t - self.V_prev) - dE  # = -dI R + noise
                 h = -dI
                 p_R = self.p_R
@@ -337,6 +338,8 @@ class StateEstimator(Block):
             ph3 = h1 * p13 - p23 + p34
             ph4 = h1 * p14 - p24 + p44
             s = h1 * ph1 - ph2 + ph4 + r
+            if not s > 0.0:
+                self._refuse_innovation_variance(s)
             # a model that may be wrong: innovations beyond GATE sigmas (where the model
             # cannot explain the voltage, e.g. its made-up steep ends) are clipped, so
             # that one stretch of wrong model moves the states by at most GATE sigmas a
@@ -371,6 +374,8 @@ class StateEstimator(Block):
             ph2 = h1 * p12 - p22
             ph3 = h1 * p13 - p23
             s = h1 * ph1 - ph2 + r
+            if not s > 0.0:
+                self._refuse_innovation_variance(s)
             k1, k2, k3 = ph1 / s, ph2 / s, ph3 / s
             self.P = (p11 - k1 * ph1, p12 - k1 * ph2, p13 - k1 * ph3, p22 - k2 * ph2,
                       p23 - k2 * ph3, p33 - k3 * ph3)
@@ -384,6 +389,12 @@ class StateEstimator(Block):
         self.innovation = y
         self.I_prev = I
         self.V_prev = V_t
+
+    def _refuse_innovation_variance(self, s: float):
+        # s = H P H' + r > 0 for a positive definite P; anything else (a NaN included)
+        # would corrupt every estimate for good (and math.sqrt(s) raises or is nan)
+        raise FloatingPointError(f"estimator {self.name!r}: innovation variance s = {s!r} "
+                                 f"is not positive (covariance P = {self.P!r})")
 
     def step(self, t, dt, u):
         self.update(dt, u[0], u[1])

@@ -65,7 +65,7 @@ import math
 
 from cosim.blocks import Block
 from cosim.control.cellmodel import CellModel, DEFAULT_MODEL
-
+from cosim.typed import Typed
 
 #: boundary-layer width for the project's 0.1 K temperature sensor: 5 sigma [K]
 PHI_NOISE_K = 0.5
@@ -83,7 +83,7 @@ def boundary_layer_width(model: CellModel, L_T: float, dt: float) -> float:
     return max(PHI_NOISE_K, 1.5 * L_T * dt / spare)
 
 
-class SlidingModeFaultObserver(Block):
+class SlidingModeFaultObserver(Typed, Block):
     """Eqs. (8)-(9): thermal fault detection and estimation.
 
     Inputs: ``I`` [A] (current over the coming step, > 0 discharge), ``V_t`` [V],
@@ -123,7 +123,7 @@ class SlidingModeFaultObserver(Block):
         self.T_hat_offset = T_hat_offset
         self.inv_mCp = 1.0 / model.mCp
         self.hA = model.hA
-        self._dt = None
+        self._dt = math.nan  # the step of the cached coefficients
         self.T_hat = math.nan
         self.f_hat = 0.0
         self.injection = 0.0

@@ -170,7 +170,7 @@ class ControllerCore:
             self._started = True
         out = self.ctrl.step(self.t, float(self.period), u)
         self.I_cmd, self.T_inf_cmd, self.mode, self.f_hat = (float(x) for x in out)
-        self.SOC_hat = self.ctrl.estimates[0]  # no state sync from the C kernel
+        self.SOC_hat = self.ctrl.estimates[0]
 
     def output(self, name: str) -> float:
         self.sample()

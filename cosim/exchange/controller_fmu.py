@@ -54,7 +54,9 @@ _GENERATED = ("controller_vars.h", "controller_vars.c")
 #: the parts of the package the worker needs at run time (bundled in resources/)
 _BUNDLE = ["__init__.py", "blocks.py", "cell.py", "ports.py", "data", "control", "estimation",
            "exchange/__init__.py", "exchange/portmap.py", "exchange/controller_core.py",
-           "exchange/controller_worker.py"]
+           "exchange/controller_worker.py",
+           # the compiled stack (cosim.compiled): compiled on the target where cc exists
+           "compiled.py", "ccache.py", "typed.py", "typed.pxd", "_compiled"]
 
 
 class ControllerBuildError(RuntimeError):

@@ -16,8 +16,10 @@ shared memory block inherited as file descriptor ``FD``:
 
 The layout (:data:`LAYOUT`) is defined here once; the export writes it into the C
 header of the binary. Commands: HELLO (the worker's first reply, after importing numpy,
-scipy and cosim: an interpreter that lacks them answers an error naming what is
-missing), INIT (a fresh :class:`~cosim.exchange.controller_core.ControllerCore` with the
+scipy and the controller stack - compiled on a machine's first start, see
+:mod:`cosim.compiled`, within the binary's start timeout - : an interpreter that lacks
+them answers an error naming what is missing; the reply says whether the stack runs
+compiled), INIT (a fresh :class:`~cosim.exchange.controller_core.ControllerCore` with the
 parameters, then ``initialize``), SAMPLE (inputs in, outputs out at the present
 communication point), STEP (``do_step``), RESET and QUIT. All control logic is the
 Python stack's; this module only moves numbers.
@@ -120,8 +122,13 @@ def _versions() -> str:
     import scipy
 
     import cosim
+    from cosim import compiled
+    import cosim.control.stack  # noqa: F401 - compiled here on the first start on a machine
+
+    why = compiled.unavailable_reason()
     return (f"Python {sys.version.split()[0]} ({sys.executable}), numpy {numpy.__version__}, "
-            f"scipy {scipy.__version__}, cosim from {os.path.dirname(cosim.__file__)}")
+            f"scipy {scipy.__version__}, cosim from {os.path.dirname(cosim.__file__)}, "
+            f"controller stack {'compiled' if why is None else 'not compiled: ' + why}")
 
 
 class _Worker:
