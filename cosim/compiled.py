@@ -44,19 +44,17 @@ How a law is changed, and how a state is added: see ``cosim/control/README.md``.
 """
 from __future__ import annotations
 
-import concurrent.futures
 import functools
-import hashlib
 import importlib.machinery
 import importlib.util
 import os
 import re
-import subprocess
 import sys
-import sysconfig
-import tempfile
 import threading
 from pathlib import Path
+
+# hashlib, subprocess, sysconfig, tempfile and concurrent.futures are imported where they
+# are used: cosim/__init__.py imports this module on the first import of any submodule
 
 #: the compiled modules, in dependency order (each cimports only modules before it)
 MODULES = ("cosim.typed", "cosim.control.cellmodel", "cosim.control.limits",
@@ -98,6 +96,8 @@ def c_source(module: str) -> Path:
 
 def sources_digest() -> str:
     """SHA-256 of every ``.py`` and ``.pxd`` of :data:`MODULES` and of the directives."""
+    import hashlib
+
     h = hashlib.sha256(repr(sorted(DIRECTIVES.items())).encode())
     for name in MODULES:
         for suffix in (".py", ".pxd"):
@@ -109,6 +109,8 @@ def sources_digest() -> str:
 def recorded(module: str) -> dict | None:
     """What the header of the module's C file says: ``sources`` (digest), ``cython``
     (version) and ``intact`` (the C below the header is what was written). None: no file."""
+    import hashlib
+
     try:
         data = c_source(module).read_bytes()
     except FileNotFoundError:
@@ -135,6 +137,10 @@ def stale() -> list[str]:
 def generate(modules=MODULES, out_dir: Path | None = None) -> list[Path]:
     """Write the C file of each module from its current sources into ``out_dir``
     (default :data:`C_DIR`); needs Cython."""
+    import hashlib
+    import subprocess
+    import tempfile
+
     import Cython
 
     digest = sources_digest()
@@ -163,6 +169,8 @@ def generate(modules=MODULES, out_dir: Path | None = None) -> list[Path]:
 
 # --- building and loading ----------------------------------------------------------------
 def _cflags() -> list[str]:
+    import sysconfig
+
     flags = [*CFLAGS, f"-I{sysconfig.get_paths()['include']}"]
     if sys.platform == "darwin":
         flags += ["-undefined", "dynamic_lookup"]
@@ -174,6 +182,8 @@ def _disabled() -> bool:
 
 
 def _build_all() -> dict[str, str]:
+    import concurrent.futures
+
     from cosim import ccache
 
     suffix = importlib.machinery.EXTENSION_SUFFIXES[0]

@@ -51,6 +51,7 @@ SEPARATE_BLOCKS_WIRING = (
     ("lq.T_inf_cmd", "plant.T_inf"),
 )
 
+
 class ChargeController(Typed, Block):
     """Safe, health-adaptive charging controller (Fig. 3) as a single block.
 
@@ -75,7 +76,8 @@ class ChargeController(Typed, Block):
         are the same to the last bit.
 
     The components (``estimator``, ``observer``, ``decision``, ``mode1``, ``mode2``) are
-    plain attributes; compiled, they must be instances of their classes (or subclasses).
+    plain attributes; compiled, ``estimator``, ``observer``, ``decision`` and an LQ
+    ``mode1`` must be instances of their classes (cosim/control/README.md).
     """
 
     inputs = ("I", "V_t", "T")
