@@ -1,5 +1,6 @@
 """Shared fixtures: the plant FMUs are built once per test session (cosim build)."""
 import pytest
+from _pure import PurePython
 
 from cosim import build
 
@@ -36,3 +37,11 @@ def c_host():
     from tests.corpus.shared import host
 
     return host()
+
+
+@pytest.fixture(scope="session")
+def pure_python():
+    """A worker process with the controller stack uncompiled (tests/_pure.py)."""
+    worker = PurePython()
+    yield worker
+    worker.close()
