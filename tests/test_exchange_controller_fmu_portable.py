@@ -198,7 +198,7 @@ def test_bundle_is_closed_and_derived_from_the_code(tmp_path):
     names = {p.as_posix() for p in b.files}
     assert {"cosim/exchange/controller_worker.py", "cosim/control/stack.py", "cosim/cell.py",
             "cosim/data/lfp_1p1ah.toml", "cosim/tomlsubset.py"} <= names
-    assert any(n.startswith("cosim/control/") and n.endswith(".c") for n in names)  # the kernel source
+    assert any(n.startswith("cosim/_compiled/") and n.endswith(".c") for n in names)  # the compiled stack
     assert not any(n.endswith((".pyc", ".so")) or "/_models/" in n for n in names)
     # what the worker really imports is inside the bundle (checked in a clean interpreter)
     code = ("import sys; sys.path.insert(0, sys.argv[1]); import runpy; "
@@ -214,7 +214,7 @@ def test_bundle_is_closed_and_derived_from_the_code(tmp_path):
 def test_an_open_bundle_is_reported(tmp_path):
     worker_bundle().copy_to(tmp_path)
     (tmp_path / "cosim" / "ccache.py").unlink()
-    assert unresolved_imports(tmp_path) == {"cosim.control.fastpath": {"cosim.ccache"},
+    assert unresolved_imports(tmp_path) == {"cosim.compiled": {"cosim.ccache"},
                                             "cosim.handshake": {"cosim.ccache"}}
 
 
@@ -274,7 +274,7 @@ def test_without_a_c_compiler_the_python_stack_runs_and_the_log_says_so_once(hos
                                                                               measurements, bare_python,
                                                                               tmp_path):
     rows, ref = measurements
-    cache = tmp_path / "empty-cache"  # no kernel built before
+    cache = tmp_path / "empty-cache"  # nothing compiled before
     env = {"PATH": SYSTEM_PATH, "COSIM_CONTROLLER_PYTHON": str(bare_python), "CC": "/nonexistent/cc",
            "COSIM_CACHE_DIR": str(cache)}
     proc, got = _run(host, exported[version], rows[:60], tmp_path, env)

@@ -236,14 +236,17 @@ def main(argv: list[str]) -> int:
 
 
 def _kernel_status() -> tuple[str, str]:
-    """Whether the controller's C kernel runs here (built on first use from its bundled
-    source): ("OK", text), or ("WARNING", why not: the Python stack runs, same results,
-    slower), said once, in the reply to HELLO."""
-    from cosim.control import fastpath
+    """Whether the controller stack runs compiled here (:mod:`cosim.compiled`: its bundled
+    C is compiled on a machine's first start, within the binary's start timeout):
+    ("OK", text), or ("WARNING", why not: the Python stack runs, same results, slower),
+    said once, in the reply to HELLO."""
+    from cosim import compiled
+    import cosim.control.stack  # noqa: F401 - compiled here on the first start on a machine
 
-    if fastpath.available():
-        return "OK", "the controller's C kernel is built"
-    return "WARNING", (f"the controller's C kernel is unavailable ({fastpath.unavailable_reason()}): "
+    why = compiled.unavailable_reason()
+    if why is None:
+        return "OK", "controller stack compiled"
+    return "WARNING", (f"the controller stack is not compiled ({why}): "
                        "the Python controller stack runs instead (same results, slower)")
 
 
