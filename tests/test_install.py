@@ -128,7 +128,12 @@ def test_installed_charge_matches_the_committed_result(venv, site):
 def test_installed_build_and_export_controller(venv, site):
     proc = _cosim(venv, site, "build", "--out", "D")
     assert proc.returncode == 0, proc.stderr
-    assert proc.stdout.split() == [str(Path("D") / "Battery.fmu"), str(Path("D") / "Battery-fmi3.fmu")]
+    fmus = [line for line in proc.stdout.split() if line.endswith(".fmu")]
+    assert fmus == [str(Path("D") / f"{name}{v}.fmu") for name in ("Battery", "Pack-1p12s", "Pack-4p24s")
+                    for v in ("", "-fmi3")]
+    assert all((site / f).stat().st_size > 10_000 for f in fmus)
+    host = [line for line in proc.stdout.split() if not line.endswith(".fmu")]
+    assert len(host) == 1 and Path(host[0]).name.startswith("cosim-host")  # the C host, in the cache
     for v, name in (("2", "F.fmu"), ("3", "F3.fmu")):
         proc = _cosim(venv, site, "export-controller", "--fmi", v, "--out", name)
         assert proc.returncode == 0, proc.stderr
