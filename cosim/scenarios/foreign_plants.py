@@ -41,6 +41,9 @@ from pathlib import Path
 import numpy as np
 
 from cosim.resources import models_dir
+from cosim.testing.assertions import (DETECT_WITHIN_S, SOC_TOLERANCE, V_MARGIN_MV, Figures, Limits,
+                                      assert_fault_detected, assert_soc_reached, assert_temperature_below,
+                                      assert_voltage_within, holds, reversal_indices)
 
 #: the folder holding the ``cosim`` package (PYTHONPATH of the PyBaMM worker process)
 ROOT = Path(__file__).resolve().parents[2]
@@ -63,10 +66,10 @@ PLANTS = {
                   FOREIGN / "lco_pouch" / "LcoPouchEcm.toml",
                   FOREIGN / "lco_pouch" / "LcoPouchEcm_truth.toml"),
 }
-#: acceptance bounds of issue 11
+#: acceptance bounds of issue 11 (those of the runs: cosim.testing's assertions)
 BOUNDS = {"capacity_rel": 0.01, "R0_rel": 0.05, "mCp_rel": 0.05, "hA_rel": 0.05, "ocv_rms_mV": 5.0,
-          "soc_end_abs": 0.01, "V_over_mV": 2.0, "detect_s": 60.0, "T_max_K": 323.15,
-          "V_under_mV": 2.0}
+          "soc_end_abs": SOC_TOLERANCE, "V_over_mV": V_MARGIN_MV, "detect_s": DETECT_WITHIN_S, "T_max_K": 323.15,
+          "V_under_mV": V_MARGIN_MV}
 SOC_R = 0.98
 T_FAULT, F_FAULT = 600.0, 5.0
 
@@ -127,17 +130,8 @@ def controller_for(cell_path, mode1: str, soc_r: float = SOC_R, **kw):
 
 def _reversals(I: np.ndarray, resolution: float) -> int:
     """Reversals of the direction of change of the current (chatter) whose swing exceeds
-    ``resolution`` [A] (a turning point counts once the current has moved back by it)."""
-    n, direction, ref = 0, 0, float(I[0]) if len(I) else 0.0
-    for x in I[1:]:
-        if direction == 0:
-            if abs(x - ref) > resolution:
-                direction, ref = (1 if x > ref else -1), x
-        elif (x - ref) * direction > 0:
-            ref = x
-        elif abs(x - ref) > resolution:
-            n, direction, ref = n + 1, -direction, x
-    return n
+    ``resolution`` [A] (:func:`cosim.testing.assertions.reversal_indices`)."""
+    return len(reversal_indices(I, resolution))
 
 
 def closed_loop(name: str, fmu, cell_path, mode1: str, soc0: float, t_end_s: float, *,
@@ -273,22 +267,35 @@ def _json(x):
     return _jsonable(x)
 
 
+def _figures(name: str, r: dict, fault_W: float | None = None) -> tuple[Figures, Limits]:
+    """A run's figures (:func:`closed_loop`) for cosim.testing's assertions: the measured
+    V_t extremes, with the controller's voltage window and the study's T bound."""
+    t_det = r["t_detect_s"]  # NaN (in JSON: null) when never in Mode 2
+    fig = Figures(plant=name, t_end_s=r["t_end_s"], soc_end=r["soc_end"], stop=r["stop"],
+                  V_t_max_V=r["V_meas_max_V"], V_t_min_V=r["V_meas_min_V"], T_max_K=r["T_max_K"],
+                  t_detect_s=None if t_det is None or math.isnan(t_det) else t_det,
+                  fault_time_s=T_FAULT if fault_W else None, fault_W=fault_W)
+    return fig, Limits(r["V_limit_min_V"], r["V_limit_max_V"], T_safe_max_K=BOUNDS["T_max_K"])
+
+
 def acceptance(res: dict) -> dict:
-    """The issue-11 acceptance checks of one plant's results: name -> bool."""
+    """The issue-11 acceptance checks of one plant's results: name -> bool (the bounds of
+    the runs: cosim.testing's assertions)."""
     b = BOUNDS
     e = res["identification_error"]
     c = {f"identification {k}": abs(e[k]) <= b[k] for k in ("capacity_rel", "R0_rel", "mCp_rel", "hA_rel")}
     c["identification ocv_rms_mV"] = e["ocv_rms_mV"] <= b["ocv_rms_mV"]
     for k, r in res["charges"].items():
-        c[f"charge {k} ends within {b['soc_end_abs']} of {SOC_R}"] = (
-            r["stop"] == "charged" and abs(r["soc_end"] - SOC_R) <= b["soc_end_abs"])
-        c[f"charge {k} V_t <= V_max + {b['V_over_mV']:g} mV"] = (
-            r["V_meas_max_V"] <= r["V_limit_max_V"] + b["V_over_mV"] * 1e-3)
-    f = res["fault"]
-    c["fault detected within 60 s"] = (f["detect_delay_s"] is not None and math.isfinite(f["detect_delay_s"])
-                                       and 0.0 < f["detect_delay_s"] <= b["detect_s"])
-    c["fault T < 50 degC"] = f["T_max_K"] < b["T_max_K"]
-    c[f"fault V_t >= V_min - {b['V_under_mV']:g} mV"] = f["V_meas_min_V"] >= f["V_limit_min_V"] - b["V_under_mV"] * 1e-3
+        fig, lim = _figures(res["plant"], r)
+        c[f"charge {k} ends within {b['soc_end_abs']} of {SOC_R}"] = holds(
+            assert_soc_reached, fig, target=SOC_R, tol=b["soc_end_abs"])
+        c[f"charge {k} V_t <= V_max + {b['V_over_mV']:g} mV"] = holds(
+            assert_voltage_within, fig, lim, margin_mV=b["V_over_mV"], lower=False)
+    fig, lim = _figures(res["plant"], res["fault"], F_FAULT)
+    c["fault detected within 60 s"] = holds(assert_fault_detected, fig, within_s=b["detect_s"])
+    c["fault T < 50 degC"] = holds(assert_temperature_below, fig, lim)
+    c[f"fault V_t >= V_min - {b['V_under_mV']:g} mV"] = holds(
+        assert_voltage_within, fig, lim, margin_mV=b["V_under_mV"], upper=False)
     fa = res["false_alarms"]
     c[f"no false alarm in {fa['runs']} noisy charges"] = fa["ok"] == fa["runs"] and fa["false_alarms"] == 0
     return c
