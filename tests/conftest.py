@@ -4,6 +4,11 @@ from _pure import PurePython
 
 from cosim import build
 
+# the package's pytest plugin (cosim_plant, cosim_battery_fmu, --cosim-plants): loaded by
+# its pytest11 entry point where the package is installed; named here for a checkout on
+# PYTHONPATH (an installed one is found registered under this name and not loaded twice)
+pytest_plugins = ("cosim.testing.plugin",)
+
 
 @pytest.fixture(scope="session")
 def battery_fmus():
