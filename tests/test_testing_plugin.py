@@ -316,7 +316,7 @@ def test_noise_reaches_the_charger_only(ecm):
     from cosim.control import ChargeController
 
     def go(seed):
-        return ecm.loop(ChargeController("charger", cell=ecm.cell_path), 600.0, soc0=0.5, stop=None,
+        return ecm.loop(ChargeController("charger", cell=ecm.cell_path), 400.0, soc0=0.5, stop=None,
                         noise=Noise(1e-3, 0.1, seed))
 
     a, b, c = go(3), go(3), go(4)
@@ -483,6 +483,38 @@ def test_a_bad_plant_folder_is_a_usage_error(tmp_path):
     assert p.returncode == 4 and "Cell.fmu has no port map Cell.toml beside it" in p.stderr, p.stderr
     p = _pytest(project, "--cosim-plants", "nowhere")
     assert p.returncode == 4 and "--cosim-plants nowhere: no such folder" in p.stderr
+    p = _pytest(project, "--cosim-cell", "none.toml")
+    assert p.returncode == 4 and "--cosim-cell none.toml: no such file" in p.stderr
+
+
+def test_cell_file_order_and_cache(tmp_path):
+    from cosim.testing import CellFiles
+
+    fmu, pmap, given, beside = (tmp_path / n for n in ("A.fmu", "A.toml", "given.toml", "A_cell.toml"))
+    fmu.write_bytes(b"not an FMU")
+    pmap.write_bytes(BATTERY_MAP.read_bytes())
+    cache = tmp_path / "cache"
+    assert CellFiles(cache, tmp_path, given).get("A", fmu, pmap, beside) == CellFile(given, "--cosim-cell")
+    assert CellFiles(cache, tmp_path).get("A", fmu, pmap, beside) == CellFile(beside, "beside the FMU")
+    # an identification in the cache under the key of the FMU and its map is used as it is
+    entry = cache / f"A-{identification_key(fmu, pmap)[:20]}"
+    entry.mkdir(parents=True)
+    shutil.copy2(cell_file_path(), entry / "cell.toml")
+    (entry / "identify.json").write_text('{"notes": ["a note"]}')
+    cells = CellFiles(cache, tmp_path)
+    got = cells.get("A", fmu, pmap)
+    assert got == CellFile(entry / "cell.toml", "identified (cached)", ("a note",))
+    fmu.write_bytes(b"changed")  # within a session, a plant's cell file is resolved once
+    assert cells.get("A", fmu, pmap) is got
+    # another FMU, not in the cache: its identification fails, once, and again at once
+    other = tmp_path / "B.fmu"
+    other.write_bytes(b"not an FMU either")
+    with pytest.raises(Exception, match="B.fmu") as first:
+        cells.get("B", other, pmap)
+    with pytest.raises(Exception) as again:
+        cells.get("B", other, pmap)
+    assert again.value is first.value and len(cells.resolved) == 2
+    assert not [p for p in cache.iterdir() if p.name.startswith(".")]  # no work folder left
 
 
 def readme_example() -> str:

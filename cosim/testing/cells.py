@@ -129,14 +129,15 @@ class CellFiles:
 
 
 def _identify(name: str, fmu: Path, map_path: Path, folder: Path, digest: str) -> tuple[str, ...]:
-    from cosim.exchange.identify import IdentificationError, identify
+    from cosim.exchange.identify import identify
 
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         try:
             ident = identify(fmu, map_path, folder / "cell.toml")
-        except IdentificationError as e:
-            raise RuntimeError(f"{name}: cosim identify failed for {fmu} (map {map_path}): {e}") from e
+        except Exception as e:  # a bad FMU or map, a plant that does not respond: say which
+            raise RuntimeError(f"{name}: cosim identify failed for {fmu} (map {map_path}): "
+                               f"{type(e).__name__}: {e}") from e
     notes = tuple(dict.fromkeys([str(w.message) for w in caught] + list(ident.warnings)))
     (folder / "identify.json").write_text(json.dumps(
         {"plant": name, "fmu": str(fmu), "map": str(map_path), "key": digest,
