@@ -26,8 +26,11 @@ if it is missing, lists the platforms the FMU has binaries for.
 :func:`require_variables` checks that variables an application needs exist (with a
 close match when one is misspelt).
 
-:class:`cosim.fmu.FmuBlock` uses all of these; they are also usable alone, e.g.
-``check_fmu("Foreign.fmu")`` before a study.
+:func:`verify_data` reads every member against the CRC-32 the archive declares (a
+damaged download, an altered binary), naming the member.
+
+:class:`cosim.fmu.FmuBlock` uses all of these (the CRCs as it extracts); they are also
+usable alone: ``check_fmu("Foreign.fmu")`` runs them all before a study.
 """
 from __future__ import annotations
 
@@ -43,7 +46,7 @@ from .config import suggest
 
 __all__ = ["ArchiveLimits", "DEFAULT_LIMITS", "FmuArchiveError", "FmuInfo", "check_archive",
            "safe_extract", "read_model_description", "check_binary", "binary_platforms",
-           "require_variables", "check_fmu"]
+           "require_variables", "check_fmu", "verify_data"]
 
 MD_NAME = "modelDescription.xml"
 
@@ -503,13 +506,42 @@ class FmuInfo:
     platforms: dict[str, list[str]] = field(default_factory=dict)
 
 
+def verify_data(path, infos: Iterable[zipfile.ZipInfo] | None = None,
+                limits: ArchiveLimits = DEFAULT_LIMITS) -> None:
+    """Read every member of the archive and check it against the CRC-32 its directory
+    declares (a damaged download or an altered binary); raises :class:`FmuArchiveError`
+    naming the first member that does not match. Nothing is written."""
+    import zlib
+
+    p = os.fspath(path)
+    infos = check_archive(p, limits) if infos is None else list(infos)
+    with _open_zip(p) as zf:
+        for zi in infos:
+            if zi.is_dir():
+                continue
+            try:
+                with zf.open(zi) as f:
+                    while f.read(1 << 20):
+                        pass
+            except (zipfile.BadZipFile, zlib.error, EOFError, OSError, ValueError,
+                    RuntimeError) as e:
+                raise _err(p, f"entry {zi.filename!r} is corrupt: {e} (its data do not match the "
+                              f"archive's CRC-32 or cannot be decompressed: a damaged or altered "
+                              f"file)", entry=zi.filename) from None
+            except Exception as e:  # lzma/bz2 errors
+                raise _err(p, f"entry {zi.filename!r} is corrupt: {type(e).__name__}: {e}",
+                           entry=zi.filename) from None
+
+
 def check_fmu(path, *, interface: str | None = None, required: Mapping | Iterable[str] | None = None,
               limits: ArchiveLimits = DEFAULT_LIMITS, need_binary: bool = True) -> FmuInfo:
-    """All checks of this module on one FMU: archive, model description, the binary for
-    this platform (for ``interface`` "cs"/"me", default the first available), and the
-    ``required`` variables. Returns an :class:`FmuInfo`; raises on the first problem."""
+    """All checks of this module on one FMU: archive, every member's data against its
+    CRC-32 (:func:`verify_data`), model description, the binary for this platform (for
+    ``interface`` "cs"/"me", default the first available), and the ``required``
+    variables. Returns an :class:`FmuInfo`; raises on the first problem."""
     p = os.fspath(path)
     infos = check_archive(p, limits)
+    verify_data(p, infos, limits)
     md = read_model_description(p, limits=limits)
     major = int(md.fmiVersion.split(".")[0])
     ifaces = tuple(k for k, impl in (("cs", md.coSimulation), ("me", md.modelExchange)) if impl is not None)

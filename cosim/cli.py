@@ -1,9 +1,11 @@
-"""The ``cosim`` command: build the FMUs, run the paper's studies, run the benchmarks.
+"""The cosim command: build the FMUs, run the paper's studies, run the benchmarks, exchange
+FMUs and SSPs with other tools.
 
 Exit status: 0 success; 1 a simulation, check or build failed (partial results are
-written where the command says so); 2 a usage error (bad argument, invalid input file,
-output path that cannot be created or written), reported in one line naming what and
-where.
+written where the command says so); 2 invalid input - a bad argument or option value, an
+input file (scenario, sweep spec, port map, cell file, FMU, SSP) that is missing or
+invalid, an output path that cannot be created or written - reported in one line naming
+what and where, before any work is done and without leaving an output folder behind.
 """
 from __future__ import annotations
 
@@ -11,6 +13,7 @@ import argparse
 import errno
 import importlib.util
 import logging
+import math
 import os
 import sys
 from pathlib import Path
@@ -73,20 +76,117 @@ def _existing_parent(path: Path) -> Path:
     return Path(".")
 
 
+#: folders output_folder() created in this process (removed again while empty when the
+#: command fails: a failed command leaves no empty output folder behind)
+_CREATED: list[Path] = []
+
+
+def _make_folders(p: Path) -> list[Path]:
+    """mkdir -p ``p``; returns the folders it created, outermost first."""
+    missing = [d for d in (p, *p.parents) if not d.exists()][::-1]
+    p.mkdir(parents=True, exist_ok=True)
+    return missing
+
+
+def remove_created_folders() -> None:
+    """Remove the folders :func:`output_folder` created that are still empty (innermost
+    first); called when a command fails."""
+    while _CREATED:
+        d = _CREATED.pop()
+        try:
+            d.rmdir()  # only if empty
+        except OSError:
+            pass
+
+
 def output_folder(path, option: str = "--out") -> Path:
     """Create the output folder ``path`` (with parents) before any work is done, or raise
     :class:`UsageError` saying which path and why (an existing file, a parent that is a
-    file, no permission, a file system that does not allow it)."""
+    file, no permission, a file system that does not allow it). Folders it creates are
+    removed again if the command then fails before writing into them."""
     p = Path(path)
     if p.exists() and not p.is_dir():
         raise UsageError(f"{option} {p}: exists and is not a folder")
     try:
-        p.mkdir(parents=True, exist_ok=True)
+        _CREATED.extend(_make_folders(p))
     except OSError as exc:
         raise UsageError(f"{option} {p}: cannot create this folder: {_why(exc, p)}") from None
     if not os.access(p, os.W_OK | os.X_OK):
         raise UsageError(f"{option} {p}: the folder is not writable")
     return p
+
+
+def output_file(path, option: str = "--out", *, example: str | None = None) -> Path:
+    """Check before any work that the file ``path`` can be written (created, with its
+    missing parent folders, or replaced) by trying it: a probe file is created beside it
+    and removed, and so are the folders made for it. Raises :class:`UsageError` naming
+    the option, the path and why (a folder, a parent that is a file, no permission).
+    ``example``: a file name suggested when ``path`` is a folder."""
+    p = Path(path)
+    if p.is_dir():
+        hint = f" (e.g. {p / example})" if example else ""
+        raise UsageError(f"{option} {p}: is a folder; give a file name{hint}")
+    if p.exists() and not os.access(p, os.W_OK):
+        raise UsageError(f"{option} {p}: the file exists and is not writable")
+    made: list[Path] = []
+    try:
+        made = _make_folders(p.parent)
+        import tempfile
+
+        fd, probe = tempfile.mkstemp(dir=p.parent, prefix=f".{p.name}.", suffix=".probe")
+        os.close(fd)
+        os.unlink(probe)
+    except OSError as exc:
+        raise UsageError(f"{option} {p}: cannot write this file: {_why(exc, p)}") from None
+    finally:
+        for d in reversed(made):
+            try:
+                d.rmdir()
+            except OSError:
+                pass
+    return p
+
+
+def input_file(path, option: str, what: str = "file") -> Path:
+    """An input file that must exist: ``UsageError`` ``OPTION PATH: no WHAT there``."""
+    p = Path(path)
+    if p.is_dir():
+        raise UsageError(f"{option} {p}: is a folder, not a {what}")
+    if not p.is_file():
+        raise UsageError(f"{option} {p}: no {what} there")
+    return p
+
+
+def number(*, gt: float | None = None, ge: float | None = None, lt: float | None = None,
+           le: float | None = None, unit: str = "", integer: bool = False):
+    """An argparse ``type=`` for a finite number in a range; a value outside it is the
+    one-line usage error ``argument --step: -1 is out of range: must be > 0 s``."""
+    parts = [f"{op} {b:g}" for op, b in ((">", gt), (">=", ge), ("<", lt), ("<=", le)) if b is not None]
+    rng = " and ".join(parts) + (f" {unit}" if unit and parts else "")
+
+    def parse(text: str):
+        try:
+            x = int(text) if integer else float(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(
+                f"{text!r} is not {'an integer' if integer else 'a number'}") from None
+        if not math.isfinite(x):
+            raise argparse.ArgumentTypeError(f"{text!r} is not a finite number")
+        if ((gt is not None and not x > gt) or (ge is not None and not x >= ge)
+                or (lt is not None and not x < lt) or (le is not None and not x <= le)):
+            raise argparse.ArgumentTypeError(f"{text} is out of range: must be {rng}")
+        return x
+
+    parse.__name__ = "integer" if integer else "number"
+    return parse
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse with usage errors in one line: ``cosim run-ssp: argument --step: ...
+    (cosim run-ssp --help)``, exit status 2."""
+
+    def error(self, message: str):
+        self.exit(2, f"{self.prog}: {message} (see {self.prog} --help)\n")
 
 
 class _HelpFormatter(argparse.ArgumentDefaultsHelpFormatter, argparse.RawDescriptionHelpFormatter):
@@ -106,13 +206,17 @@ class _HelpFormatter(argparse.ArgumentDefaultsHelpFormatter, argparse.RawDescrip
 
 
 def _cmd_build(args) -> int:
+    from .pack.arrangement import PackArrangement
+
+    for text in args.pack or ():  # every option before the first compiler run
+        try:
+            PackArrangement.parse(text)
+        except ValueError as exc:
+            raise UsageError(f"--pack: {exc}") from None
     out = output_folder(args.out) if args.out else None
     packs = tuple(build.PACK_ARRANGEMENTS) + tuple(args.pack or ())
-    try:
-        for path in build.build_all(force=args.force, out_dir=out, packs=packs):
-            print(path)
-    except ValueError as exc:  # a malformed --pack arrangement
-        raise UsageError(str(exc)) from None
+    for path in build.build_all(force=args.force, out_dir=out, packs=packs):
+        print(path)
     # the C host the tests and `cosim conformance` run FMUs in
     from .fmu.host import build_host
 
@@ -128,10 +232,17 @@ def _use_cell(args, command: str) -> bool:
         return True
     from .control.cellmodel import use_cell
 
+    cell = Path(args.cell)
+    if not cell.is_file():
+        why = "is a folder, not a cell file" if cell.is_dir() else "no cell file there"
+        print(f"cosim {command}: --cell {cell}: {why}", file=sys.stderr)
+        return False
     try:
         use_cell(args.cell)
     except (OSError, ValueError) as exc:
-        print(f"cosim {command}: --cell {args.cell}: {exc}", file=sys.stderr)
+        msg = str(exc)
+        print(f"cosim {command}: " + (msg if str(cell) in msg else f"--cell {cell}: {msg}"),
+              file=sys.stderr)
         return False
     return True
 
@@ -151,11 +262,22 @@ def _cmd_run(args) -> int:
         return 2
     out = output_folder(args.out or Path("out") / args.study)
     build.ensure_fmus()
+    import time
+
+    from .scenarios import run_all
+    from .scenarios.key_numbers import key_lines
+
+    t0 = time.perf_counter()
+    if args.study == "all":
+        run_all(out, quick=args.quick, progress=lambda line: print(line, flush=True))
+        print(f"all: results in {out} ({time.perf_counter() - t0:.0f} s); report {out / 'report.md'}")
+        return 0
+    print(f"{args.study}: running into {out} ...", flush=True)
     summary = STUDIES[args.study](out, quick=args.quick)
-    print(f"{args.study}: results in {out}")
-    for key, value in (summary or {}).items():
-        if isinstance(value, (int, float)) or (isinstance(value, str) and len(value) < 80):
-            print(f"  {key}: {value}")
+    print(f"{args.study}: results in {out} ({time.perf_counter() - t0:.1f} s); key numbers "
+          f"(all in summary.json, the paper's beside them in report.md):")
+    for line in key_lines(args.study, summary):
+        print(f"  {line}")
     return 0
 
 
@@ -206,15 +328,20 @@ def _load_benchmark(name: str):
 
 
 def _cmd_bench(args) -> int:
-    _benchmarks_dir()
-    build.ensure_fmus()
+    folder = _benchmarks_dir()
     selected = args.only or BENCHMARKS
+    for name in args.only or ():  # every name before the first build or benchmark
+        if not (folder / f"{name}.py").is_file():
+            from .config import suggest
+
+            close = suggest(name, BENCHMARKS)
+            hint = f" (did you mean {close[0]!r}?)" if close else ""
+            raise UsageError(f"--only {name}: no such benchmark{hint}; the benchmarks: "
+                             f"{', '.join(BENCHMARKS)}")
+    build.ensure_fmus()
     for name in selected:
         module = _load_benchmark(name)
         if module is None:
-            if args.only:
-                print(f"cosim bench: no benchmark {name!r} in {_benchmarks_dir()}", file=sys.stderr)
-                return 2
             continue
         print(f"# {name}", flush=True)
         module.run(print_fn=lambda line: print(line, flush=True))
@@ -229,32 +356,66 @@ def main(argv: list[str] | None = None) -> int:
     return _dispatch(args)
 
 
-def _dispatch(args) -> int:
-    """Run the sub-command; user errors become one line and exit status 2."""
+def _one_line_warnings(where: str) -> None:
+    """Python warnings as one line ``cosim COMMAND: warning: ...`` (not the source line)."""
+    import warnings
+
+    def show(message, category, filename, lineno, file=None, line=None):
+        print(f"{where}: warning: {' '.join(str(message).split())}", file=file or sys.stderr)
+
+    warnings.showwarning = show
+
+
+def _user_errors() -> tuple[type[BaseException], ...]:
+    """Exceptions that mean invalid input: one line, exit status 2."""
+    from .archive import FmuArchiveError
     from .config import ConfigError
+    from .exchange.portmap import PortMapError
+    from .exchange.ssp.schema import SspError
     from .sweep.spec import SpecError
 
+    return (UsageError, ConfigError, SpecError, MissingExtra, ResourceError, PortMapError,
+            SspError, FmuArchiveError)
+
+
+def _dispatch(args) -> int:
+    """Run the sub-command; user errors become one line and exit status 2; folders the
+    command created and left empty are removed when it fails."""
     where = f"cosim {args.command}"
+    _one_line_warnings(where)
+    rc = 1
     try:
-        return args.func(args)
-    except (UsageError, ConfigError, SpecError, MissingExtra, ResourceError) as exc:
-        print(f"{where}: {exc}", file=sys.stderr)
-        return 2
+        rc = args.func(args)
+        return rc
+    except _user_errors() as exc:
+        print(f"{where}: {_one_line(exc)}", file=sys.stderr)
+        rc = 2
+        return rc
     except build.BuildError as exc:
-        print(f"{where}: {exc}", file=sys.stderr)
-        return 1
+        print(f"{where}: {_one_line(exc)}", file=sys.stderr)
+        return rc
     except OSError as exc:
         if exc.filename is None:  # not about a path the user gave: a genuine failure
             raise
         print(f"{where}: {exc.filename}: {exc.strerror or exc}", file=sys.stderr)
-        return 2
+        rc = 2
+        return rc
+    finally:
+        if rc != 0:
+            remove_created_folders()
+
+
+def _one_line(exc: BaseException) -> str:
+    """An error message in one line (multi-line messages joined with '; ')."""
+    lines = [x.strip() for x in str(exc).splitlines() if x.strip()]
+    return "; ".join(lines) if lines else type(exc).__name__
 
 
 def build_parser() -> argparse.ArgumentParser:
     """The ``cosim`` argument parser (every option shows its help and default)."""
     from .scenarios import STUDIES
 
-    parser = argparse.ArgumentParser(prog="cosim", description=__doc__, formatter_class=_HelpFormatter)
+    parser = _Parser(prog="cosim", description=__doc__, formatter_class=_HelpFormatter)
     parser.add_argument("-v", "--verbose", action="store_true", help="log FMU messages and progress details")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
 
@@ -317,4 +478,8 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    # `python -m cosim.cli`: run the imported module, so that its exception classes are
+    # the ones the other modules import (cosim.cli.UsageError, not __main__.UsageError)
+    from cosim.cli import main as _main
+
+    sys.exit(_main())

@@ -302,9 +302,8 @@ def build_system(scn: Scenario):
             raise scn.error(key, f"= {ev['target']!r}: no block {bn!r}",
                             allowed=", ".join(f"'{b}.<variable>'" for b in system.blocks))
         if blk is plant and var not in plant.variables:
-            close = suggest(var, list(plant.variables))
-            hint = f" (did you mean {close[0]!r}?)" if close else ""
-            raise scn.error(key, f"= {ev['target']!r}: the plant FMU has no variable {var!r}{hint}")
+            raise scn.error(key, f"= {ev['target']!r}: the plant FMU has no variable {var!r}"
+                                 f"{_event_target_hint(var, plant.variables)}")
         try:
             system.at(ev["time_s"], ev["target"], ev["value"])
         except ValueError as e:
@@ -335,6 +334,33 @@ def build_system(scn: Scenario):
             need_signal(sig, f"record.signals[{i}]")
     system.record(rec.get("signals") or None, every=rec["every"])  # none listed: all
     return system
+
+
+def _event_target_hint(var: str, variables: dict) -> str:
+    """" (did you mean ...?); its inputs: ..." for an event target the FMU does not have.
+    An event sets a variable, so inputs and tunable parameters are suggested first: by
+    name, then by a word of the name in their descriptions ("fault" -> the input f, "heat
+    of a thermal fault"); an output only when nothing settable is close."""
+    import re
+
+    settable = [n for n, v in variables.items() if v.causality == "input"
+                or (v.causality == "parameter" and v.variability == "tunable")]
+    inputs = [n for n in settable if variables[n].causality == "input"]
+    close = suggest(var, settable, n=2)
+    if not close:
+        words = {w for w in re.findall(r"[a-z]+", var.lower()) if len(w) >= 4}
+        close = [n for n in inputs + settable
+                 if words & set(re.findall(r"[a-z]+", (variables[n].description or "").lower()))][:2]
+    if close:
+        described = [f"the {variables[n].causality} {n!r}" + (f" ({variables[n].description})"
+                                                             if variables[n].description else "")
+                     for n in dict.fromkeys(close)]
+        hint = f" (did you mean {' or '.join(described)}?)"
+    else:
+        other = suggest(var, list(variables), n=1)
+        hint = (f" ({other[0]!r} is an {variables[other[0]].causality}: an event sets an input "
+                f"or a tunable parameter)") if other else ""
+    return f"{hint}; its inputs: {', '.join(inputs) or 'none'}"
 
 
 def _finite_or_none(x):

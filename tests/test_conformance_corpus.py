@@ -105,7 +105,7 @@ def test_every_fmu_and_interface_has_a_row(request, which):
 def test_the_scheduled_execution_fmu_is_a_row_saying_so(rows):
     r = rows[("fmi3/Ticker.fmu", "-")]
     assert r.ran.startswith("refused: ") and "declares only <ScheduledExecution>" in r.ran
-    assert r.fmpy == "-" and r.host == "-"
+    assert r.fmpy.startswith("not run: no Co-Simulation or Model Exchange") and r.host == r.fmpy
 
 
 @pytest.mark.parametrize("which", ["own", "tools"])
@@ -240,7 +240,9 @@ def test_conformance_command_prints_the_table_and_writes_csv(tmp_path, capsys, o
     # the C host is run by default once built (the c_host fixture built it)
     assert cosim_main(["conformance", str(folder), "--csv", str(out)]) == 0
     text = capsys.readouterr().out
-    assert text.splitlines()[0].split() == list(conformance.COLUMNS)
+    # the text table fits 120 columns (issue 22); the CSV has every column
+    assert text.splitlines()[0].split() == [h for h, _, _ in conformance.TEXT_COLUMNS]
+    assert max(len(line) for line in text.splitlines()) <= 120
     with open(out) as f:
         table = list(csv.DictReader(f))
     assert [(t["fmu"], t["interface"]) for t in table] == [

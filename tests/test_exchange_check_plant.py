@@ -127,9 +127,11 @@ def test_cli_exit_codes_and_report(ecm_fmu, tmp_path, capsys):
     bad = _map(tmp_path, GOOD.replace("sign = -1", "sign = 1"))
     assert main(["check-plant", str(ecm_fmu), "--map", str(bad)]) == 1
     assert "FAILED" in capsys.readouterr().out
+    # an invalid map is invalid input (issue 22): exit status 2, one line naming file and key
     broken = _map(tmp_path, "[outputs.V_t]\nvariable = 3\n", "broken.toml")
-    assert main(["check-plant", str(ecm_fmu), "--map", str(broken)]) == 1
-    assert "'variable'" in capsys.readouterr().out
+    assert main(["check-plant", str(ecm_fmu), "--map", str(broken)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "'variable'" in err[0] and "broken.toml" in err[0]
 
 
 # ---- issue 11: stock exports, model mismatch, no [initial.*], --cell, --strict -------------

@@ -151,7 +151,14 @@ def check_plant(fmu: str | os.PathLike, pmap: PlantMap | str | os.PathLike, *,
     if not fmu.is_file():
         rep.add("fmu", "FAIL", f"no FMU at {fmu}")
         return rep
-    # 1. the FMU
+    # 1. the FMU: a damaged archive is a FAIL whatever --strict says (nothing can run it)
+    from cosim import archive
+
+    try:
+        archive.verify_data(fmu)
+    except (archive.FmuArchiveError, OSError) as e:
+        rep.add("fmu", "FAIL", str(e))
+        return rep
     from fmpy.validation import validate_fmu
 
     try:

@@ -30,7 +30,17 @@ Columns: ``fmu`` (path below DIR), ``tool`` (generationTool), ``fmi``, ``interfa
 "error: ...", "timeout"), ``fmpy`` (the same for fmpy), ``max_rel_diff``, ``reference``,
 ``events`` (ME: events the master handled), ``fmusim_max_rel_diff``, ``wall_s`` (the
 master's run), ``fmpy_wall_s``, ``host`` (the C host's run, like ``ran``),
-``host_max_rel_diff`` (the master against the C host), ``host_wall_s``.
+``host_max_rel_diff`` (the master against the C host), ``host_wall_s``, ``notes`` (e.g.
+"compiled from its sources"). Every status that is not "yes" says why, in full in the CSV
+and the Markdown table; the text table (120 columns, :data:`TEXT_COLUMNS`) gives its first
+word and a number, the reasons are listed below it.
+
+An FMU without a binary for this platform but with C sources is compiled first (fmpy's
+``build_platform_binary``, cached by content as ``cosim run-ssp`` does:
+:mod:`cosim.exchange.ssp.binaries`); one that does not compile is a row saying why. What
+an FMU or fmpy's solver prints (CVode's messages, written from C to the process's
+stderr) is captured in the worker per run and reported with the FMU's name (the
+``messages`` callback; a failing run's status ends with its last lines).
 """
 from __future__ import annotations
 
@@ -45,7 +55,7 @@ import tempfile
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Sequence
+from typing import Any, Callable, Sequence
 
 import numpy as np
 
@@ -54,7 +64,13 @@ __all__ = ["ConformanceRow", "run_conformance", "write_csv", "format_table", "ex
 
 COLUMNS = ("fmu", "tool", "fmi", "interface", "ran", "fmpy", "max_rel_diff", "reference",
            "events", "fmusim_max_rel_diff", "wall_s", "fmpy_wall_s", "host", "host_max_rel_diff",
-           "host_wall_s")
+           "host_wall_s", "notes")
+#: the text table (fits 120 columns; the full reasons are numbered notes below it):
+#: (header, row attribute, width)
+TEXT_COLUMNS = (("fmu", "fmu", 48), ("tool", "tool", 22), ("fmi", "fmi", 3), ("if", "interface", 2),
+                ("ran", "ran", 12), ("fmpy", "fmpy", 12), ("host", "host", 12),
+                ("diff", "max_rel_diff", 7), ("host_diff", "host_max_rel_diff", 9),
+                ("events", "events", 7), ("wall_s", "wall_s", 6))
 
 
 @dataclass
@@ -74,10 +90,13 @@ class ConformanceRow:
     host: str = ""
     host_max_rel_diff: float | None = None
     host_wall_s: float | None = None
-    #: not in the table: event times [s] (ME), the last time reached [s], per-output diffs
+    notes: str = ""
+    #: not in the table: what the FMU (or fmpy's solver) printed, per run ("master", "fmpy",
+    #: "host"), captured in the worker process: event times [s] (ME), the last time reached [s], per-output diffs
     event_times: list[float] = field(default_factory=list)
     t_end: float | None = None
     diffs: dict[str, float] = field(default_factory=dict)
+    messages: dict[str, str] = field(default_factory=dict)
 
     def as_dict(self) -> dict[str, Any]:
         return {c: getattr(self, c) for c in COLUMNS}
@@ -289,9 +308,34 @@ def _worker_loop(conn):
             except (ValueError, OSError):
                 pass  # the parent's wall-time limit still holds
         try:
-            conn.send(jobs[kind](*args))
+            conn.send(_captured(jobs[kind], args))
         except BaseException as e:  # noqa: BLE001 - report anything
             conn.send({"status": f"error: {type(e).__name__}: {e}"})
+
+
+def _captured(job, args) -> dict:
+    """Run ``job(*args)`` with the process's stdout and stderr (file descriptors 1 and 2:
+    what an FMU or fmpy's CVode prints from C) in a temporary file; the text is the
+    result's "messages", so that it reaches the user with the FMU's name."""
+    sys.stdout.flush()
+    sys.stderr.flush()
+    with tempfile.TemporaryFile() as tmp:
+        saved = [os.dup(1), os.dup(2)]
+        os.dup2(tmp.fileno(), 1)
+        os.dup2(tmp.fileno(), 2)
+        try:
+            res = job(*args)
+        finally:
+            sys.stdout.flush()
+            sys.stderr.flush()
+            for fd, old in zip((1, 2), saved):
+                os.dup2(old, fd)
+                os.close(old)
+        tmp.seek(0)
+        text = tmp.read().decode(errors="replace").strip()
+    if text:
+        res["messages"] = text
+    return res
 
 
 class _Worker:
@@ -381,19 +425,75 @@ def _dahlquist_reference(ours: dict, md) -> dict | None:
 
 
 # ---- the runner ---------------------------------------------------------------------------------------
+def _with_messages(status: str, res: dict) -> str:
+    """A failing run's status with the last lines the FMU or fmpy printed (the reason
+    is often there, e.g. CVode's)."""
+    msgs = res.get("messages")
+    if not msgs or status in ("yes",) or status.startswith("stopped at"):
+        return status
+    lines = [x.strip() for x in msgs.splitlines() if x.strip()]
+    return f"{status} [printed: {' / '.join(lines[-3:])}]"
+
+
+def _binary_for_this_platform(path: Path, md, rel: str, note: Callable[[str], None]) -> tuple[Path, str]:
+    """(the FMU to run, a note): ``path`` itself when it has a binary for this platform
+    for each interface, else a copy compiled from its C sources (cached, as ``cosim
+    run-ssp`` does: :mod:`cosim.exchange.ssp.binaries`). Raises ``FmuArchiveError`` /
+    ``SspError`` with the reason when neither is possible."""
+    import zipfile
+
+    from cosim import archive
+    from cosim.exchange.ssp.binaries import cache_dir, ensure_binary
+
+    idents = [i.modelIdentifier for i in (md.coSimulation, md.modelExchange) if i is not None]
+    with zipfile.ZipFile(path) as z:
+        names = z.namelist()
+    major = int(md.fmiVersion.split(".")[0])
+    try:
+        for ident in dict.fromkeys(idents):
+            archive.check_binary(path, major, ident, names)
+        return path, ""
+    except archive.FmuArchiveError:
+        if not any(n.startswith("sources/") and n.endswith((".c", ".cpp")) for n in names):
+            raise
+    compiled = ensure_binary(path, list(dict.fromkeys(idents)), md.fmiVersion, archive=path,
+                             component=rel, report=note)
+    return compiled, f"no binary for this platform: compiled from its sources (cached in {cache_dir()})"
+
+
 def run_conformance(folder, *, fmusim: str | None = None, host: str | None = None, budget: float = 30.0,
                     me_rtol: float = 1e-8, ref_rtol: float = 1e-9, limit_me: float = 1e-4,
-                    progress=None) -> list[ConformanceRow]:
+                    progress=None, messages: Callable[[str], None] | None = None) -> list[ConformanceRow]:
     """Run every FMU below ``folder`` (see the module docstring); returns the rows.
-    ``host``: the C host's executable (:func:`cosim.fmu.host.build_host`), or None."""
+    ``host``: the C host's executable (:func:`cosim.fmu.host.build_host`), or None.
+    An FMU without a binary for this platform but with C sources is compiled first
+    (cached). ``messages``: receives what the FMUs and fmpy's solvers printed, a line at a
+    time prefixed with the FMU and the run (default: kept in ``row.messages`` only)."""
     from cosim import archive
 
     root = Path(folder)
     if not root.is_dir():
-        raise NotADirectoryError(f"cosim conformance: {root} is not a folder")
+        raise NotADirectoryError(f"{root} is not a folder")
+    if not budget > 0:
+        raise ValueError(f"budget must be > 0 s of CPU time, got {budget!r}")
     files = sorted(root.rglob("*.fmu"))
     rows: list[ConformanceRow] = []
     worker = _Worker()
+
+    def job(row, kind, args, label=None) -> dict:
+        res = worker.run(kind, args, budget)
+        text = res.get("messages")
+        if text:
+            who = label or kind
+            row.messages[who] = (row.messages.get(who, "") + "\n" + text).strip()
+            if messages is not None:
+                lines = text.splitlines()
+                for line in lines[:5]:
+                    messages(f"{row.fmu} ({row.interface}, {who}): {line}")
+                if len(lines) > 5:
+                    messages(f"{row.fmu} ({row.interface}, {who}): ... {len(lines) - 5} more lines")
+        return res
+
     try:
         for path in files:
             rel = str(path.relative_to(root))
@@ -401,26 +501,38 @@ def run_conformance(folder, *, fmusim: str | None = None, host: str | None = Non
                 md = archive.read_model_description(path)
             except Exception as e:  # noqa: BLE001
                 row = ConformanceRow(rel, "?", "?", "-", ran=f"refused: {e}")
-                res = worker.run("fmpy", (str(path), "cs", 0.0, 1.0, 0.01, None), budget)
-                row.fmpy = res["status"]
+                res = job(row, "fmpy", (str(path), "cs", 0.0, 1.0, 0.01, None))
+                row.fmpy = _with_messages(res["status"], res)
+                row.host = "not run: the model description cannot be read (see ran)" if host else ""
                 rows.append(row)
                 continue
             t0, t1, h = experiment_of(md)
             ifaces = [k for k, impl in (("cs", md.coSimulation), ("me", md.modelExchange)) if impl]
             if not ifaces:
                 row = ConformanceRow(rel, md.generationTool or "", md.fmiVersion, "-")
-                res = worker.run("master", (str(path), "cs", t0, t1, h, me_rtol), budget)
+                res = job(row, "master", (str(path), "cs", t0, t1, h, me_rtol))
                 row.ran = res["status"]
-                row.fmpy = "-"
-                row.host = "-"
+                row.fmpy = "not run: no Co-Simulation or Model Exchange interface"
+                row.host = row.fmpy if host else ""
                 rows.append(row)
                 continue
+            try:
+                run_path, note = _binary_for_this_platform(
+                    path, md, rel, messages or (lambda line: None))
+            except Exception as e:  # noqa: BLE001 - no binary and no (compilable) sources: a row
+                for iface in ifaces:
+                    why = f"refused: {' '.join(str(e).split())}".replace(str(path) + ": ", "")
+                    rows.append(ConformanceRow(rel, md.generationTool or "", md.fmiVersion, iface,
+                                               ran=why, fmpy="not run: no binary (see ran)",
+                                               host="not run: no binary (see ran)" if host else ""))
+                continue
             for iface in ifaces:
-                row = ConformanceRow(rel, md.generationTool or "", md.fmiVersion, iface)
-                ours = worker.run("master", (str(path), iface, t0, t1, h, me_rtol), budget)
-                ref = worker.run("fmpy", (str(path), iface, t0, t1, h, ref_rtol), budget)
-                row.ran, row.wall_s = ours["status"], ours.get("wall")
-                row.fmpy, row.fmpy_wall_s = ref["status"], ref.get("wall")
+                row = ConformanceRow(rel, md.generationTool or "", md.fmiVersion, iface, notes=note)
+                fmu = str(run_path)
+                ours = job(row, "master", (fmu, iface, t0, t1, h, me_rtol))
+                ref = job(row, "fmpy", (fmu, iface, t0, t1, h, ref_rtol))
+                row.ran, row.wall_s = _with_messages(ours["status"], ours), ours.get("wall")
+                row.fmpy, row.fmpy_wall_s = _with_messages(ref["status"], ref), ref.get("wall")
                 row.t_end = ours.get("t_end")
                 if iface == "me" and "event_times" in ours:
                     row.event_times = ours["event_times"]
@@ -434,18 +546,20 @@ def run_conformance(folder, *, fmusim: str | None = None, host: str | None = Non
                     tight = _dahlquist_reference(ours, md)
                     label = "closed form"
                     if tight is None:
-                        tight = worker.run("fmpy", (str(path), iface, t0, t1, h, 1e-12), budget)
+                        tight = job(row, "fmpy", (fmu, iface, t0, t1, h, 1e-12), "fmpy rtol 1e-12")
                         label = "fmpy CVode rtol 1e-12"
                     d, diffs = compare(ours, tight, h)
                     if d is not None and (row.max_rel_diff is None or d < row.max_rel_diff):
                         row.max_rel_diff, row.diffs, row.reference = d, diffs, label
-                if fmusim and (ours.get("time") is not None or ref.get("time") is not None):
-                    fs = worker.run("fmusim", (fmusim, str(path), iface, t0, t1, h, ref_rtol), budget)
+                if fmusim:
+                    fs = job(row, "fmusim", (fmusim, fmu, iface, t0, t1, h, ref_rtol))
                     if fs["status"] == "yes":
                         row.fmusim_max_rel_diff = compare(ours, fs, h)[0]
-                if host and (ours.get("time") is not None or ref.get("time") is not None):
-                    hs = worker.run("host", (host, str(path), iface, t0, t1, h, ref_rtol, budget), budget)
-                    row.host, row.host_wall_s = hs["status"], hs.get("wall")
+                if host:
+                    # also when the master and fmpy failed: its status says whether the FMU
+                    # runs at all in a C host
+                    hs = job(row, "host", (host, fmu, iface, t0, t1, h, ref_rtol, budget))
+                    row.host, row.host_wall_s = _with_messages(hs["status"], hs), hs.get("wall")
                     if "time" in hs:
                         row.host_max_rel_diff = compare(ours, hs, h)[0]
                 rows.append(row)
@@ -470,21 +584,93 @@ def _short(text: str, n: int = 60) -> str:
     return text if len(text) <= n else text[: n - 3] + "..."
 
 
-def format_table(rows: Sequence[ConformanceRow], markdown: bool = False) -> str:
-    """The table as text (aligned columns, or a Markdown table)."""
-    cells = [[_short(_fmt(getattr(r, c)), 48 if c in ("ran", "fmpy", "tool", "host") else 60) for c in COLUMNS]
-             for r in rows]
-    for row in cells:  # times with 3 digits
-        for j, c in enumerate(COLUMNS):
-            if c.endswith("wall_s") and row[j] != "-":
-                row[j] = f"{float(row[j]):.3f}"
+def _middle(text: str, n: int) -> str:
+    """``text`` shortened in the middle to ``n`` characters (file names keep both ends)."""
+    return text if len(text) <= n else text[: n - 3 - (n - 3) // 2] + "..." + text[-((n - 3) // 2):]
+
+
+_OK = ("yes", "-", "")
+
+
+def _status_cell(text: str, ref: str, width: int) -> str:
+    """A status for the text table: short as it is, else its first word and a note number."""
+    text = " ".join(str(text).split())
+    if text in _OK:
+        return text or "-"
+    if text.startswith("stopped at ") and len(text) <= width:
+        return text
+    if text.startswith("stopped at "):
+        return _short("stop " + text[len("stopped at "):], width)
+    head = text.split(":")[0].split(" (")[0]
+    return _short(head, width - len(ref) - 1) + " " + ref
+
+
+def format_table(rows: Sequence[ConformanceRow], markdown: bool = False, width: int = 120) -> str:
+    """The table as text: the columns of :data:`TEXT_COLUMNS` in ``width`` characters, each
+    failing or noted cell with a number referring to the full reason below the table; or,
+    with ``markdown``, every column of :data:`COLUMNS` with the full reasons in the cells."""
     if markdown:
+        cells = [[_fmt(getattr(r, c)) for c in COLUMNS] for r in rows]
+        for row in cells:  # times with 3 digits
+            for j, c in enumerate(COLUMNS):
+                if c.endswith("wall_s") and row[j] != "-":
+                    row[j] = f"{float(row[j]):.3f}"
         out = ["| " + " | ".join(COLUMNS) + " |", "|" + "---|" * len(COLUMNS)]
-        out += ["| " + " | ".join(x.replace("|", "/") for x in row) + " |" for row in cells]
+        out += ["| " + " | ".join(" ".join(x.split()).replace("|", "/") for x in row) + " |"
+                for row in cells]
         return "\n".join(out)
-    widths = [max(len(c), *(len(row[j]) for row in cells)) if cells else len(c) for j, c in enumerate(COLUMNS)]
-    out = ["  ".join(c.ljust(w) for c, w in zip(COLUMNS, widths))]
-    out += ["  ".join(x.ljust(w) for x, w in zip(row, widths)) for row in cells]
+    import textwrap
+
+    notes: list[str] = []
+
+    def note(text: str) -> str:  # the reference "[n]" of a note (one number per text)
+        if text not in notes:
+            notes.append(text)
+        return f"[{notes.index(text) + 1}]"
+
+    table = []
+    for r in rows:
+        cells = []
+        for head, attr, w in TEXT_COLUMNS:
+            v = getattr(r, attr)
+            if attr in ("ran", "fmpy", "host"):
+                text = " ".join(str(v).split())
+                if text not in _OK and not text.startswith("stopped at "):  # "stop 9 s" says it all
+                    cells.append(_status_cell(text, note(f"{r.fmu} ({r.interface}) {head}: {text}"), w))
+                else:
+                    cells.append(_status_cell(text, "", w))
+            elif attr in ("fmu", "tool"):
+                cells.append(" ".join(str(v).split()) or "-")  # shortened below, to fit
+            elif attr == "wall_s":
+                cells.append("-" if v is None else f"{v:.3f}")
+            elif attr == "events":
+                cells.append(str(v).split(" ")[0] if v else "-")
+            else:
+                cells.append(_fmt(v))
+        if r.notes:
+            cells[0] += " " + note(f"{r.fmu}: {r.notes}")
+        table.append(cells)
+    widths = [min(w, max(len(h), *(len(c[j]) for c in table))) if table else len(h)
+              for j, (h, _, w) in enumerate(TEXT_COLUMNS)]
+    # the tool and file names give way (file names keep both ends) until the table fits
+    over = sum(widths) + 2 * (len(widths) - 1) - width
+    for j, floor in ((1, 8), (0, 16)):
+        cut = max(0, min(over, widths[j] - max(floor, len(TEXT_COLUMNS[j][0]))))
+        widths[j] -= cut
+        over -= cut
+    for c in table:
+        ref = c[0][c[0].rfind(" ["):] if c[0].endswith("]") and " [" in c[0] else ""
+        c[0] = _middle(c[0][: len(c[0]) - len(ref)], widths[0] - len(ref)) + ref
+        c[1] = _short(c[1], widths[1])
+    out = ["  ".join(h.ljust(w) for (h, _, _), w in zip(TEXT_COLUMNS, widths)).rstrip()]
+    out += ["  ".join(x.ljust(w) for x, w in zip(c, widths)).rstrip() for c in table]
+    out.append("diff: max relative difference of the master's outputs against fmpy (or the "
+               "tighter reference of the CSV's reference column), host_diff: against the C host; "
+               "events: ME events the master handled; --csv or --markdown for every column")
+    out = [textwrap.fill(line, width, subsequent_indent="  ") if len(line) > width else line
+           for line in out]
+    for i, text in enumerate(notes, start=1):
+        out.append(textwrap.fill(f"[{i}] {text}", width, subsequent_indent="    "))
     return "\n".join(out)
 
 
@@ -498,27 +684,56 @@ def write_csv(rows: Sequence[ConformanceRow], path) -> None:
 
 def configure(sub) -> None:
     """Register ``cosim conformance`` on an argparse sub-parser collection."""
+    from cosim.cli import number
+
     p = sub.add_parser("conformance", help="run every FMU in a folder in the master, fmpy and the C "
                                            "host (and fmusim) and compare: cosim conformance DIR")
-    p.add_argument("dir", help="folder with .fmu files (searched recursively)")
+    p.add_argument("dir", help="folder with .fmu files (searched recursively); an FMU without a "
+                               "binary for this platform is compiled from its C sources (cached)")
     p.add_argument("--fmusim", help="path of the Reference FMUs' fmusim executable (default: not run in fmusim)")
     p.add_argument("--host", help="the C host to run every FMU in as well (default: this project's "
                                   "cosim-host if built, see cosim build)")
     p.add_argument("--no-host", action="store_true", help="do not run the FMUs in the C host")
-    p.add_argument("--csv", help="write the table as CSV here (default: print only)")
-    p.add_argument("--budget", type=float, default=30.0, help="CPU-time limit per run [s] (default 30)")
-    p.add_argument("--markdown", action="store_true", help="print the table as Markdown (default: plain text)")
+    p.add_argument("--csv", help="write the table (every column, full reasons) as CSV here "
+                                 "(default: print only)")
+    p.add_argument("--budget", type=number(gt=0, unit="s"), default=30.0,
+                   help="CPU-time limit per run [s], > 0 (default 30)")
+    p.add_argument("--markdown", action="store_true",
+                   help="print every column as a Markdown table, full reasons in the cells "
+                        "(default: plain text in 120 columns, reasons as notes below)")
     p.set_defaults(func=main)
 
 
+def _executable(path: str, option: str) -> str:
+    from cosim.cli import UsageError
+
+    if not (os.path.isfile(path) and os.access(path, os.X_OK)):
+        raise UsageError(f"{option} {path}: no executable there")
+    return path
+
+
 def main(args) -> int:
+    from cosim.cli import UsageError, output_file
+
+    folder = Path(args.dir)
+    if not folder.is_dir():
+        raise UsageError(f"DIR {folder}: " + ("is a file, not a folder (give the folder that holds "
+                                               "the .fmu files)" if folder.exists() else "no such folder"))
+    fmusim = _executable(args.fmusim, "--fmusim") if args.fmusim else None
     host = None
-    if not args.no_host:
+    if args.host and not args.no_host:
+        host = _executable(args.host, "--host")
+    elif not args.no_host:
         from cosim.fmu.host import built_host
-        host = args.host or built_host()
+        host = built_host()
         host = str(host) if host else None
-    rows = run_conformance(args.dir, fmusim=args.fmusim, host=host, budget=args.budget)
+    csv_path = output_file(args.csv, "--csv", example="conformance.csv") if args.csv else None
+
+    def say(line):
+        print(f"cosim conformance: {line}", file=sys.stderr, flush=True)
+
+    rows = run_conformance(folder, fmusim=fmusim, host=host, budget=args.budget, messages=say)
     print(format_table(rows, markdown=args.markdown))
-    if args.csv:
-        write_csv(rows, args.csv)
+    if csv_path is not None:
+        write_csv(rows, csv_path)
     return 0

@@ -188,7 +188,8 @@ def _variables(fmu) -> dict[str, Any]:
     """name -> fmpy ScalarVariable of an FMU path or model description."""
     from fmpy import read_model_description
 
-    md = fmu if hasattr(fmu, "modelVariables") else read_model_description(os.fspath(fmu))
+    # leniently, as FmuBlock reads it: fmpy's semantic checks are check-plant's WARN lines
+    md = fmu if hasattr(fmu, "modelVariables") else read_model_description(os.fspath(fmu), validate=False)
     return {v.name: v for v in md.modelVariables}, md
 
 

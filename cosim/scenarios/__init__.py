@@ -37,14 +37,28 @@ def _runner(name: str) -> Callable[..., dict]:
     return run
 
 
-def run_all(out: Path, quick: bool = False) -> dict:
-    """Every study into ``out/<study>``, and one ``out/report.md`` linking their reports."""
+def run_all(out: Path, quick: bool = False, progress: Callable[[str], None] | None = None) -> dict:
+    """Every study into ``out/<study>``, and one ``out/report.md`` linking their reports.
+    ``progress``: receives a line as each study starts and ends (which one of how many,
+    how long it took, its key numbers: :mod:`.key_numbers`)."""
+    import time
+
+    from .key_numbers import key_lines
     from .report import write_report
 
     out = Path(out)
+    say = progress or (lambda line: None)
     summaries, sections = {}, []
-    for name in _MODULES:
+    t0 = time.perf_counter()
+    for i, name in enumerate(_MODULES, start=1):
+        tag = f"[{i}/{len(_MODULES)}] {name}"
+        say(f"{tag}: running into {out / name} ...")
+        t = time.perf_counter()
         summaries[name] = STUDIES[name](out / name, quick=quick)
+        now = time.perf_counter()
+        say(f"{tag}: done in {now - t:.1f} s ({now - t0:.0f} s so far)")
+        for line in key_lines(name, summaries[name]):
+            say(f"    {line}")
         sections.append((name, (out / name / "report.md").read_text().split("\n", 2)[-1]))
     write_report(out, "battery-cosim: all studies", sections)
     return summaries

@@ -13,11 +13,14 @@ from pathlib import Path
 
 def configure(p) -> None:
     """Add the options of ``cosim sweep`` to the argparse sub-parser ``p``."""
+    from cosim.cli import number
+
     p.add_argument("spec", help="TOML sweep spec ([sweep] function, seed, samples; [grid], "
                                 "[random], [fixed], [fmus])")
     p.add_argument("--out", help="output folder (default: the spec's out, else out/sweeps/NAME)")
     where = p.add_mutually_exclusive_group()
-    where.add_argument("--workers", type=int, help="local worker processes (default: cores)")
+    where.add_argument("--workers", type=number(ge=1, integer=True),
+                       help="local worker processes, >= 1 (default: the usable cores)")
     where.add_argument("--scheduler", metavar="ADDR",
                        help="Dask scheduler address, e.g. tcp://host:8786 (needs the 'dask' "
                             "extra; default: the spec's scheduler, else local processes)")
@@ -27,9 +30,12 @@ def configure(p) -> None:
                    help="keep the records of failed runs instead of running them again")
     p.add_argument("--no-plots", action="store_true", help="skip distributions.png")
     bar = p.add_mutually_exclusive_group()
-    bar.add_argument("--progress", action="store_true", help="show the progress bar even "
-                                                              "when stderr is not a terminal")
-    bar.add_argument("--no-progress", action="store_true", help="no progress bar")
+    bar.add_argument("--progress", action="store_true",
+                     help="show the progress bar also when stderr is not a terminal (default: "
+                          "shown only when stderr is a terminal)")
+    bar.add_argument("--no-progress", action="store_true",
+                     help="no progress bar, also on a terminal (default: shown only when "
+                          "stderr is a terminal)")
     p.add_argument("--dry-run", action="store_true",
                    help="validate the spec and list the runs (id and parameters) without running")
     fail = p.add_mutually_exclusive_group()
@@ -83,9 +89,14 @@ def main(args) -> int:
               f"(run the same command again to resume)", file=sys.stderr)
         return 130
     failed = res.failed
-    print(f"sweep {sweep.name!r}: {len(runs)} runs, executed {res.n_executed}, skipped "
-          f"{res.n_skipped} (finished before); ok {len(res.ok)}, failed {len(failed)}; "
-          f"{res.wall_time_s:.1f} s on {res.executor}")
+    if res.n_executed == 0:
+        print(f"sweep {sweep.name!r}: all {len(runs)} runs had finished before (ok "
+              f"{len(res.ok)}, failed {len(failed)}), nothing run (--rerun runs them again); "
+              f"table and figure rewritten in {res.wall_time_s:.1f} s")
+    else:
+        print(f"sweep {sweep.name!r}: {len(runs)} runs, executed {res.n_executed}, skipped "
+              f"{res.n_skipped} (finished before); ok {len(res.ok)}, failed {len(failed)}; "
+              f"{res.wall_time_s:.1f} s on {res.executor}")
     print(f"  runs:    {out / 'runs'}")
     print(f"  table:   {res.summary_csv}")
     if res.plot is not None:

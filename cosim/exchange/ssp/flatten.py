@@ -103,19 +103,37 @@ class FlatSystem:
 
 
 def _md_of(z: zipfile.ZipFile, source: str):
+    """(fmpy ModelDescription, problems) of the FMU ``source`` in the archive: read as
+    leniently as :class:`~cosim.fmu.FmuBlock` reads an FMU (the XML schema, not fmpy's
+    semantic checks, decides; the semantic checks' messages are returned, e.g. an
+    Enumeration input declared continuous by Simulink's FMI Kit)."""
     from fmpy import read_model_description
+    from fmpy.validation import validate_model_description
 
-    with zipfile.ZipFile(io.BytesIO(z.read(source))) as fz:
-        xml = fz.read("modelDescription.xml")
+    try:
+        with zipfile.ZipFile(io.BytesIO(z.read(source))) as fz:
+            xml = fz.read("modelDescription.xml")
+    except KeyError:
+        raise SspError(f"{source}: the FMU has no modelDescription.xml") from None
+    except (zipfile.BadZipFile, OSError, EOFError, ValueError) as e:  # incl. CRC errors
+        raise SspError(f"{source}: not a readable FMU: {e}") from None
     import os
     import tempfile
     fd, tmp = tempfile.mkstemp(suffix=".xml")
     try:
         with os.fdopen(fd, "wb") as f:
             f.write(xml)
-        return read_model_description(tmp)
+        try:
+            md = read_model_description(tmp, validate=False)
+        except Exception as e:  # noqa: BLE001 - fmpy raises bare exceptions
+            raise SspError(f"{source}: modelDescription.xml cannot be read: {e}") from None
     finally:
         os.unlink(tmp)
+    try:
+        problems = list(validate_model_description(md, validate_variable_names=False))
+    except Exception as e:  # noqa: BLE001 - the checker itself failing is one more message
+        problems = [f"fmpy's checks could not run: {type(e).__name__}: {e}"]
+    return md, problems
 
 
 def _port_type(fmi_type: str) -> str | None:
@@ -137,8 +155,9 @@ def _unit_of(v) -> str | None:
 
 
 class _Flattener:
-    def __init__(self, ssd: Ssd, z: zipfile.ZipFile):
+    def __init__(self, ssd: Ssd, z: zipfile.ZipFile, strict: bool = False):
         self.ssd, self.z = ssd, z
+        self.strict = strict
         self.notes: list[str] = []
         self.components: dict[tuple, Component] = {}
         self.systems: dict[tuple, SystemNode] = {}
@@ -160,7 +179,17 @@ class _Flattener:
                 self._walk(e, p)
             else:
                 self.components[p] = e
-                md = _md_of(self.z, e.source)
+                try:
+                    md, problems = _md_of(self.z, e.source)
+                except SspError as x:
+                    raise self.err(f"component {'.'.join(p)!r}: {x}", e.line, "ssd:Component") from None
+                for problem in problems:
+                    what = (f"component {'.'.join(p)!r} ({e.source}): fmpy's check of "
+                            f"modelDescription.xml: {problem}")
+                    if self.strict:
+                        raise self.err(what + " (refused: --strict)", e.line, "ssd:Component")
+                    self.notes.append(f"warning: {what} (run anyway, as FmuBlock does; "
+                                      f"--strict refuses it)")
                 self.mds[p] = md
                 self.vars[p] = {v.name: v for v in md.modelVariables}
                 for ud in md.unitDefinitions or []:
@@ -426,7 +455,10 @@ class _Flattener:
                           self.ssd.start_time or 0.0, self.ssd.stop_time, self.ssd.notes + self.notes)
 
 
-def flatten(ssd: Ssd) -> FlatSystem:
-    """Flatten the tree ``ssd`` (see the module documentation for the rules)."""
+def flatten(ssd: Ssd, strict: bool = False) -> FlatSystem:
+    """Flatten the tree ``ssd`` (see the module documentation for the rules). FMUs are
+    read as leniently as :class:`~cosim.fmu.FmuBlock` reads them: fmpy's semantic checks
+    of a model description are warnings in :attr:`FlatSystem.notes`; ``strict=True``
+    refuses such an FMU (:class:`SspError`)."""
     with zipfile.ZipFile(ssd.archive) as z:
-        return _Flattener(ssd, z).run()
+        return _Flattener(ssd, z, strict).run()

@@ -9,6 +9,8 @@ connectors appear as signals too (the FMU signal they carry, converted, or their
 """
 from __future__ import annotations
 
+import difflib
+import math
 import os
 import shutil
 import tempfile
@@ -28,9 +30,11 @@ __all__ = ["read_ssp", "build_system", "run_ssp", "SspResult", "simulate_with_fm
 DEFAULT_STEP = 1.0  # [s] when neither the caller nor the SSD gives one
 
 
-def read_ssp(path: str | os.PathLike) -> FlatSystem:
-    """Read, validate and flatten an SSP archive (SSP 1.0 or 2.0); see :mod:`.flatten`."""
-    return flatten(read_ssd_tree(path))
+def read_ssp(path: str | os.PathLike, *, strict: bool = False) -> FlatSystem:
+    """Read, validate and flatten an SSP archive (SSP 1.0 or 2.0); see :mod:`.flatten`.
+    FMUs are read as leniently as :class:`~cosim.fmu.FmuBlock` reads them (fmpy's
+    semantic checks are warnings in ``notes``); ``strict=True`` refuses them."""
+    return flatten(read_ssd_tree(path), strict=strict)
 
 
 def _report_default(msg: str) -> None:
@@ -109,17 +113,85 @@ class SspResult:
         return f"<SspResult {self.flat.name}: {len(self)} samples x {len(self.names)} signals>"
 
 
-def _block_ref(name: str, flat: FlatSystem) -> str:
-    """Master name ("Root__Sys__comp.var") of the hierarchical ``name`` (or root-relative)."""
+def _component_of(name: str, flat: FlatSystem):
+    """(component, variable name) of the hierarchical (or root-relative) ``name``; None
+    when it names no component."""
     for n in (name, f"{flat.name}.{name}"):
         best = None
         for c in flat.components:
             if n.startswith(c.name + ".") and (best is None or len(c.name) > len(best.name)):
                 best = c
         if best is not None:
-            return f"{best.block_name}.{n[len(best.name) + 1:]}"
-    raise SspError(f"{name!r} is no variable of a component (components: "
-                   f"{', '.join(c.name for c in flat.components)})", archive=flat.path)
+            return best, n[len(best.name) + 1:]
+    return None
+
+
+def _block_ref(name: str, flat: FlatSystem) -> str:
+    """Master name ("Root__Sys__comp.var") of the hierarchical ``name`` (or root-relative)."""
+    found = _component_of(name, flat)
+    if found is None:
+        raise SspError(_no_component(name, flat), archive=flat.path)
+    c, var = found
+    return f"{c.block_name}.{var}"
+
+
+def _no_component(name: str, flat: FlatSystem) -> str:
+    from cosim.config import suggest
+
+    names = [c.name for c in flat.components]
+    rel = [n[len(flat.name) + 1:] if n.startswith(flat.name + ".") else n for n in names]
+    head = name.rsplit(".", 1)[0]
+    close = suggest(head, rel + names, n=2)
+    hint = f" (did you mean {' or '.join(repr(c) for c in close)}?)" if close else ""
+    return (f"{name!r} names no component{hint}; the components: {', '.join(names)} "
+            f"(a name is COMPONENT.VARIABLE, e.g. {names[0] + '.x' if names else 'comp.x'})")
+
+
+def variable_problem(name: str, flat: FlatSystem, *, settable: bool = False) -> str | None:
+    """Why the hierarchical ``name`` is no variable of a component of ``flat`` (None if it
+    is one): the component, a close match and the component's inputs and outputs.
+    ``settable``: the name is an event target, so inputs and parameters come first."""
+    from cosim.config import suggest
+
+    found = _component_of(name, flat)
+    if found is None:
+        return _no_component(name, flat)
+    c, var = found
+    mvs = c.model_description.modelVariables
+    if any(v.name == var for v in mvs):
+        return None
+    ins = [v.name for v in mvs if v.causality == "input"]
+    outs = [v.name for v in mvs if v.causality == "output"]
+    pars = [v.name for v in mvs if v.causality == "parameter"]
+    first = (ins + pars) if settable else (outs + ins)
+    every = [v.name for v in mvs]
+    # short names ("kk" for "k1") need a looser match than difflib's default
+    close = (suggest(var, first, n=2) or suggest(var, every, n=2)
+             or difflib.get_close_matches(var, first + every, n=2, cutoff=0.5))
+    hint = f" (did you mean {' or '.join(repr(x) for x in dict.fromkeys(close))}?)" if close else ""
+
+    def some(names):
+        return (", ".join(names[:20]) + (" ..." if len(names) > 20 else "")) or "none"
+
+    lists = [f"inputs: {some(ins)}", f"outputs: {some(outs)}"]
+    if settable:
+        lists.insert(1, f"parameters: {some(pars)}")
+    elif len(mvs) > len(ins) + len(outs):
+        lists.append(f"and {len(mvs) - len(ins) - len(outs)} other variables (any can be recorded)")
+    return f"{c.name} has no variable {var!r}{hint}; its {'; '.join(lists)}"
+
+
+def record_targets(flat: FlatSystem, names: Sequence[str]) -> dict[str, list[str]]:
+    """{master block name: [FMU variables]} of the hierarchical ``names`` to record;
+    raises :class:`SspError` for a name that is no variable (see :func:`variable_problem`)."""
+    extra: dict[str, list[str]] = {}
+    for name in names:
+        why = variable_problem(name, flat)
+        if why is not None:
+            raise SspError(f"cannot record {name!r}: {why}", archive=flat.path)
+        block, _, var = _block_ref(name, flat).partition(".")
+        extra.setdefault(block, []).append(var)
+    return extra
 
 
 def build_system(path, step: float | None = None, *, workdir, method: str = "gauss-seidel",
@@ -146,10 +218,7 @@ def build_system(path, step: float | None = None, *, workdir, method: str = "gau
         for c in flat.components:
             z.extract(c.source, workdir)
     s = System(h, start_time=flat.start_time, method=method)
-    extra: dict[str, list[str]] = {}
-    for name in record:
-        block, _, var = _block_ref(name, flat).partition(".")
-        extra.setdefault(block, []).append(var)
+    extra = record_targets(flat, record)
     for c in flat.components:
         md = c.model_description
         impls = [i for i in ((md.coSimulation, "cs"), (md.modelExchange, "me"))
@@ -170,6 +239,8 @@ def build_system(path, step: float | None = None, *, workdir, method: str = "gau
                            direct_feedthrough=c.hints["directFeedthrough"] and not sampled)
         except (ValueError, TypeError, KeyError) as e:  # the FMU does not fit its SSD entry
             msg = str(e.args[0]) if isinstance(e, KeyError) and e.args else str(e)
+            # name the FMU in the archive, not the temporary folder it was extracted into
+            msg = msg.replace(str(workdir / c.source), c.source).replace(str(workdir), path.name)
             raise SspError(f"component {c.name!r}: {msg}", archive=path, file="SystemStructure.ssd",
                            line=c.line, element="ssd:Component") from None
         if c.hints["initFirst"]:
@@ -183,7 +254,8 @@ def build_system(path, step: float | None = None, *, workdir, method: str = "gau
 def run_ssp(path: str | os.PathLike, t_end: float | None = None, step: float | None = None, *,
             method: str = "gauss-seidel", sampled: bool = False, events: Sequence[tuple] = (),
             stop_when: Sequence = (), report: Callable[[str], None] | None = None,
-            isolate: bool = False, record: Sequence[str] = ()) -> SspResult:
+            isolate: bool = False, record: Sequence[str] = (), strict: bool = False,
+            flat: FlatSystem | None = None) -> SspResult:
     """Run an SSP archive with this project's master; returns an :class:`SspResult`.
 
     ``t_end`` / ``step`` [s]: default the DefaultExperiment stop time and the SSD's step
@@ -192,13 +264,18 @@ def run_ssp(path: str | os.PathLike, t_end: float | None = None, step: float | N
     value) with hierarchical names; ``stop_when``: stop specs of the master. ``report``:
     receives messages (compiled FMUs, the step used); default the logger
     ``cosim.exchange.ssp``. ``isolate``: FMUs in worker processes. ``record``: further
-    FMU variables to record (hierarchical names).
+    FMU variables to record (hierarchical names). ``strict``: refuse FMUs whose model
+    description fails fmpy's semantic checks (default: a warning in ``flat.notes``).
+    ``flat``: the archive already read with :func:`read_ssp`.
     """
     path = Path(path)
-    flat = read_ssp(path)
+    flat = flat or read_ssp(path, strict=strict)
     T = t_end if t_end is not None else flat.stop_time
     if T is None:
         raise SspError("no stop time (no DefaultExperiment stopTime); give t_end / --stop-time",
+                       archive=path)
+    if not (math.isfinite(T) and T > flat.start_time):
+        raise SspError(f"the stop time {T!r} s is not after the start time {flat.start_time:g} s",
                        archive=path)
     tmp = Path(tempfile.mkdtemp(prefix="ssp_"))
     try:
@@ -222,6 +299,10 @@ def simulate_with_fmpy(path: str | os.PathLike, t_end: float | None = None, step
     from fmpy.ssp.ssd import Parameter, ParameterSet
 
     flat = read_ssp(path)
+    if not flat.version.startswith("1."):
+        raise SspError(f"fmpy's simulate_ssp reads SSP 1.x only and this archive is SSP "
+                       f"{flat.version}: run it with this project's master (without --fmpy), or "
+                       f"write it as SSP 1.0 (cosim export-ssp --ssp-version 1.0)", archive=path)
     ps = ParameterSet(name="bindings")
     for c in flat.components:
         rel = c.name[len(flat.name) + 1:]
