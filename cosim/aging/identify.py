@@ -281,30 +281,49 @@ def _write_csv(path: Path, trajs: list[tuple[str, Trajectory]], coeffs: AgingCoe
                             f"{y_t[j]:.6e}", f"{p_t[j]:.6e}", f"{y_R[j]:.6e}", f"{p_R[j]:.6e}"])
 
 
+def _profile_label(name: str) -> str:
+    """A held-out protocol's name for a legend: ``paper_1C_45C`` -> ``SOC 0.6-0.98, 1C, 45 degC``."""
+    import re
+
+    m = re.fullmatch(r"paper_([\d.]+C)(?:_(\d+)C)?", name)
+    if m:
+        return f"SOC 0.6-0.98, {m.group(1)}, {m.group(2) or 25} degC"
+    m = re.fullmatch(r"w(\d+)-(\d+)_([\d.]+C)_(\d+)C", name)
+    if m:
+        return f"SOC {int(m.group(1)) / 100:g}-{int(m.group(2)) / 100:g}, {m.group(3)}, {m.group(4)} degC"
+    return name.replace("_", " ")
+
+
 def _plot(path: Path, held: list[Trajectory], evals: list[dict]) -> None:
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+    from matplotlib.lines import Line2D
 
-    fig, (ax_q, ax_r) = plt.subplots(1, 2, figsize=(11, 4.2))
+    fig, (ax_q, ax_r) = plt.subplots(1, 2, figsize=(11, 4.8))
+    handles = []
     for k, (tr, ev) in enumerate(zip(held, evals)):
         c = f"C{k}"
         d = tr.t_s / DAY
-        ax_q.plot(d, 100 * tr.q, "-", color=c, label=f"{tr.name} true")
-        ax_q.plot(d, 100 * ev["pred"]["q"], "--", color=c, label=f"{tr.name} Eq. (5)")
+        ax_q.plot(d, 100 * tr.q, "-", color=c)
+        ax_q.plot(d, 100 * ev["pred"]["q"], "--", color=c)
         ax_r.plot(d, 100 * tr.r, "-", color=c)
         ax_r.plot(d, 100 * ev["pred"]["r"], "--", color=c)
-    ax_q.set_xlabel("Time [days]")
-    ax_q.set_ylabel("Relative capacity q [%]")
-    ax_q.set_title("Held-out: blast-lite (solid) vs identified Eq. (5) (dashed)", fontsize=9)
-    ax_r.set_xlabel("Time [days]")
-    ax_r.set_ylabel("Relative resistance r [%]")
-    ax_r.set_title("Held-out: blast-lite (solid) vs identified Eq. (6) (dashed)", fontsize=9)
-    ax_q.legend(fontsize=6, ncol=2)
+        handles.append(Line2D([], [], color=c, label=_profile_label(tr.name)))
+    handles += [Line2D([], [], color="grey", ls="-", label="blast-lite (the truth)"),
+                Line2D([], [], color="grey", ls="--", label="identified Eqs. (5)-(6)")]
+    ax_q.set_xlabel("time [days]")
+    ax_q.set_ylabel("relative capacity q [%]")
+    ax_q.set_title("Held-out protocols: capacity, Eq. (5)", fontsize=9)
+    ax_r.set_xlabel("time [days]")
+    ax_r.set_ylabel("relative resistance r [%]")
+    ax_r.set_title("Held-out protocols: resistance, Eq. (6)", fontsize=9)
     for ax in (ax_q, ax_r):
         ax.grid(alpha=0.3)
-    fig.tight_layout()
+    # below the panels, clear of the curves
+    fig.legend(handles=handles, loc="lower center", ncol=4, fontsize=7.5, frameon=False)
+    fig.tight_layout(rect=(0, 0.12, 1, 1))
     fig.savefig(path, dpi=120)
     plt.close(fig)
 

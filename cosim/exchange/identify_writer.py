@@ -176,24 +176,42 @@ def _fig_ocv(ident, out: Path):
 
 
 def _fig_pulses(ident, out: Path):
+    """One panel per pulse temperature (the long pulses at the reference temperature, the
+    short ones warmer): measured overpotential solid, the 1-RC fit dashed, the 2-RC fit
+    dotted; the legends outside the axes, clear of the relaxation."""
+    from matplotlib.lines import Line2D
+
     from cosim import plots
     from cosim.exchange.identify_fits import _unit_response, hysteresis_response
 
-    fig, ax = plots.panels(1, title=f"Current pulses of {ident.fmu.name}: overpotential and fits")
-    for p in ident.pulses:
-        l, = ax[0].plot(p.t, p.eta * 1e3, lw=0.8, label=f"{p.label}")
-        for fit, ls in ((ident.rc1, "--"), (ident.rc2, ":")):
-            model = p.R0 * np.concatenate([[0.0], p.I_seq])
-            for R, tau in zip(fit.R, fit.tau):
-                model = model + R * _unit_response(p.I_seq, p.step_s, tau)
-            if fit.hyst_gamma is not None and p in ident.pulses_T1:
-                A = fit.hyst_amp_V[ident.pulses_T1.index(p)]
-                Q = ident.ocv.capacity_C
-                model = model + A * np.concatenate([[0.0], hysteresis_response(p, Q, fit.hyst_gamma)])
-            ax[0].plot(p.t, model * 1e3, ls, color=l.get_color(), lw=0.8)
-    ax[0].set_ylabel("OCV - V_t [mV] (-- 1 RC, : 2 RC)")
-    ax[0].set_xlabel("time from the pulse [s]")
-    ax[0].legend(fontsize=7)
+    temps = sorted({round(p.T_K, 1) for p in ident.pulses})
+    fig, axes = plots.panels(len(temps), title=f"Current pulses of {ident.fmu.name}: "
+                                               f"overpotential and fits", width=9.0,
+                             height_per=2.8, sharex=False)
+    for ax, T in zip(axes, temps):
+        for p in (q for q in ident.pulses if round(q.T_K, 1) == T):
+            line, = ax.plot(p.t, p.eta * 1e3, lw=1.0, label=p.label.split(",")[0])
+            for fit, ls in ((ident.rc1, "--"), (ident.rc2, ":")):
+                if fit is None:
+                    continue
+                model = p.R0 * np.concatenate([[0.0], p.I_seq])
+                for R, tau in zip(fit.R, fit.tau):
+                    model = model + R * _unit_response(p.I_seq, p.step_s, tau)
+                if fit.hyst_gamma is not None and p in ident.pulses_T1:
+                    A = fit.hyst_amp_V[ident.pulses_T1.index(p)]
+                    Q = ident.ocv.capacity_C
+                    model = model + A * np.concatenate([[0.0], hysteresis_response(p, Q, fit.hyst_gamma)])
+                ax.plot(p.t, model * 1e3, ls, color=line.get_color(), lw=1.0)
+        ax.set_title(f"pulses from rest at {T - 273.15:.1f} degC", fontsize=9, loc="left")
+        ax.set_ylabel("OCV - V_t [mV]")
+        ax.set_xlabel("time from the start of the pulse [s]")
+        first = ax.legend(title="measured", fontsize=7, title_fontsize=7, loc="upper left",
+                          bbox_to_anchor=(1.01, 1.0))
+        ax.add_artist(first)
+        ax.legend(handles=[Line2D([], [], color="grey", lw=1.0, label="measured"),
+                           Line2D([], [], color="grey", lw=1.0, ls="--", label="1 RC pair fit"),
+                           Line2D([], [], color="grey", lw=1.0, ls=":", label="2 RC pairs fit")],
+                  fontsize=7, loc="lower left", bbox_to_anchor=(1.01, 0.0))
     plots.save(fig, out)
 
 

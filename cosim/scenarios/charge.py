@@ -39,6 +39,25 @@ def charge_once(protocol: str, table: GainTable | None = None, out: Path | None 
     return system.run(t_max_s, output=output)
 
 
+def first_minute_replan(result, window_s: float = 300.0) -> tuple[float, float] | None:
+    """(time [s], depth [1]) of the largest step up of the LQ charge current within
+    ``window_s`` (a re-plan lifting it back to the optimum) and how far below the current
+    just after it the current had dipped before it; None if it never steps up by more
+    than 0.5 %."""
+    import numpy as np
+
+    t = np.asarray(result.time)
+    i = -np.asarray(result["plant.I"])
+    n = min(int(np.searchsorted(t, window_s)), len(i))
+    if n < 3:
+        return None
+    up = i[2:n] - i[1:n - 1]
+    k = int(np.argmax(up)) + 2
+    if not (i[k - 1] > 0 and i[k] > 1.005 * i[k - 1]):
+        return None
+    return float(t[k]), float(1.0 - i[1:k].min() / i[k])
+
+
 def run(out: Path, quick: bool = False) -> dict:
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
@@ -49,18 +68,28 @@ def run(out: Path, quick: bool = False) -> dict:
     fig, ax = plots.panels(4, title=f"Charge from SOC {SOC_0} to {SOC_R} (plant FMU, 1 s steps)")
     for p, r in results.items():
         t_min = r.time / 60.0
-        kw = dict(color=plots.COLORS.get(p), label=p)
+        kw = dict(color=plots.COLORS.get(p), label=plots.label(p))
         ax[0].plot(t_min, -r["plant.I"] / NOMINAL.one_C_A, **kw)
         ax[1].plot(t_min, r["plant.V_t"], **kw)
         ax[2].plot(t_min, r["plant.SOC"], **kw)
-        ax[3].plot(t_min, plots.degc(r["plant.T"]), **kw)
+        ax[3].plot(t_min, r["plant.T"], **kw)
     ax[0].set_ylabel("charge rate [C]")
+    replan = first_minute_replan(results["optimal"]) if "optimal" in results else None
+    if replan is not None:
+        t_rp, dip = replan
+        i_rp = -float(results["optimal"]["plant.I"][int(round(t_rp))]) / NOMINAL.one_C_A
+        ax[0].annotate(f"LQ re-plan at {t_rp:.0f} s: a {dip * 100:.1f} % dip\nwhile the SOC "
+                       f"estimate settles\n(explained in report.md)", xy=(t_rp / 60.0, i_rp * 0.99),
+                       xytext=(0.55, 0.5), textcoords="axes fraction", fontsize=7.5, va="bottom",
+                       arrowprops=dict(arrowstyle="->", lw=0.8, color="0.3"))
     ax[1].set_ylabel("V_t [V]")
-    ax[1].axhline(NOMINAL.V_max_V, color="grey", ls=":", lw=1)
+    plots.limit_line(ax[1], NOMINAL.V_max_V, f"V_max = {NOMINAL.V_max_V:g} V (CV phase)", va="top",
+                     side="left")
     ax[2].set_ylabel("SOC [1]")
-    ax[3].set_ylabel("T [degC]")
+    plots.limit_line(ax[2], SOC_R, f"target SOC_r = {SOC_R:g}", va="top", side="left")
+    plots.kelvin_axis(ax[3], "T [K]")
     ax[3].set_xlabel("time [min]")
-    ax[0].legend(loc="upper right", fontsize=8)
+    ax[2].legend(loc="lower right", fontsize=8)  # the empty corner of the figure
     plots.save(fig, out / "charge.png")
 
     summary = {}
@@ -75,12 +104,25 @@ def run(out: Path, quick: bool = False) -> dict:
             "stop": r.stop.name if r.stop else "time limit",
         }
     write_summary(out, summary)
-    rows = [[p, s["charge_time_065_090_s"], s["charge_time_s"], s["soc_end"], s["V_t_max_V"],
-             s["T_max_K"] - 273.15] for p, s in summary.items()]
+    rows = [[plots.label(p), s["charge_time_065_090_s"], s["charge_time_s"], s["soc_end"],
+             s["V_t_max_V"], s["T_max_K"], s["stop"]] for p, s in summary.items()]
+    # the precision each number has: SOC to 1e-4 (0.9795 is not 0.98), V_t to 0.1 mV
     body = markdown_table(["protocol", "t(0.65->0.9) [s]", "t(0.6->end) [s]", "SOC end", "V_t max [V]",
-                           "T max [degC]"], rows)
+                           "T max [K]", "ended by"], rows,
+                          formats=[None, ".0f", ".0f", ".4f", ".4f", ".2f", None])
+    notch = ""
+    if replan is not None:
+        t_rp, dip = replan
+        notch = (f"\n\nThe dip of the optimal current in the first minute (up to {dip * 100:.1f} % "
+                 f"below the constant optimum, back at {t_rp:.0f} s): the LQ charger takes its gains "
+                 f"at the time to go of its plan, made from the estimator's first SOC estimate (an "
+                 f"inversion of the flat LFP OCV at the first measurement). While the estimate "
+                 f"settles it rises faster than coulomb counting, so the state is ahead of the plan "
+                 f"and the gains give less current; the periodic re-plan (every 60 s, or at once "
+                 f"when the estimate moved 0.005 beyond coulomb counting) restores the optimum.")
     write_report(out, "Charge from SOC 0.6 to 0.98", [
-        ("Result", body + "\n\n![charge](charge.png)"),
+        ("Result", body + "\n\nT in K as in summary.json and the CSV files (298.15 K = 25 degC)."
+         + notch + "\n\n![charge](charge.png)"),
         ("Paper", "Sec. 4.2 / Fig. 7a: the optimal charger's time from SOC 0.65 to 0.9 lies near the "
                   "2C time early in life and between the 1C and 2C times later."),
     ])

@@ -304,37 +304,45 @@ def _integral(r: Result, name: str, t_from: float) -> float:
 # --- figures ---------------------------------------------------------------------------
 def _case_figure(runs: dict[str, Result], path: Path, title: str, fault_W: float,
                  t_fault_s: float, soc_low: float | None = None) -> Path:
-    """Five panels as Figs. 9 and 10: (a) f_hat, (b) current, (c) SOC, (d) T, (e) T_inf."""
-    fig, ax = plots.panels(5, title=title, height_per=1.7)
+    """Five panels as Figs. 9 and 10: (a) f_hat, (b) current, (c) SOC, (d) T, (e) T_inf;
+    every limit labelled, temperatures in K (as in the CSV files and summary.json) with
+    degC on the right, the legend above the panels."""
+    fig, ax = plots.panels(5, title=title, height_per=1.75)
     styles = {"ftc": "-", "ftc_paper_betas": "--", "uncontrolled": ":"}
     colors = {"ftc": plots.COLORS["ftc"], "ftc_paper_betas": "tab:purple",
               "uncontrolled": plots.COLORS["uncontrolled"]}
     for name, r in runs.items():
         t_min = r.time / 60.0
-        kw = dict(color=colors.get(name), ls=styles.get(name, "-"), lw=1.2, label=name)
+        kw = dict(color=colors.get(name), ls=styles.get(name, "-"), lw=1.2, label=plots.label(name))
         ax[0].plot(t_min, r["charger.f_hat"], **kw)
         ax[1].plot(t_min, r["plant.I"], **kw)
         ax[2].plot(t_min, r["plant.SOC"], **kw)
-        ax[3].plot(t_min, plots.degc(r["plant.T"]), **kw)
-        ax[4].plot(t_min, plots.degc(r["plant.T_inf"]), **kw)
+        ax[3].plot(t_min, r["plant.T"], **kw)
+        ax[4].plot(t_min, r["plant.T_inf"], **kw)
     t_all = max(float(r.time[-1]) for r in runs.values()) / 60.0
     ax[0].plot([0, t_fault_s / 60.0, t_fault_s / 60.0, t_all], [0, 0, fault_W, fault_W],
-               color="grey", lw=0.8, label="true f")
-    ax[0].axhline(F_TH_W, color="k", ls=":", lw=0.8)
-    ax[0].axhline(F_LIM_W, color="k", ls="-.", lw=0.8)
+               color="grey", lw=0.8, label=f"true fault heat f ({fault_W:g} W from {t_fault_s / 60:g} min)")
+    plots.limit_line(ax[0], F_TH_W, f"f_th = {F_TH_W:g} W: detection threshold", color="k")
+    plots.limit_line(ax[0], F_LIM_W, f"f_lim = {F_LIM_W:g} W: above it a large fault (Algorithm 1)",
+                     color="k", ls="-.", va="top")
+    ax[0].set_ylim(top=max(F_LIM_W, fault_W) + 0.8)
     ax[0].set_ylabel("(a) f_hat [W]")
-    ax[0].legend(loc="upper left", fontsize=7, ncol=2)
+    plots.legend_above(ax[0], ncol=2)
     ax[1].set_ylabel("(b) I [A]\n(>0 discharge)")
     ax[2].set_ylabel("(c) SOC [1]")
     if soc_low is not None:
-        ax[2].axhline(soc_low, color="k", ls=":", lw=0.8)
-    ax[3].set_ylabel("(d) T [degC]")
-    lim = plots.degc(T_SAFE_K)
-    ax[3].axhline(lim, color="red", lw=0.8)
-    top = max(lim + 5.0, max(plots.degc(r["plant.T"].max()) for r in runs.values()) + 3.0)
-    ax[3].axhspan(lim, top, color="red", alpha=0.12, lw=0)  # unsafe zone, as in Fig. 9d
+        plots.limit_line(ax[2], soc_low, f"SOC_low = {soc_low:.3f}: the entropy's sign change "
+                                         f"(Algorithm 1 stops the discharge)", color="k", va="top")
+    plots.kelvin_axis(ax[3], "(d) T [K]")
+    top = max(T_SAFE_K + 5.0, max(float(r["plant.T"].max()) for r in runs.values()) + 3.0)
+    ax[3].axhline(T_SAFE_K, color="red", lw=0.8)
+    ax[3].axhspan(T_SAFE_K, top, color="red", alpha=0.12, lw=0)  # unsafe zone, as in Fig. 9d
+    # the label in the zone's top-left corner: before the fault every run is near ambient
+    ax[3].annotate(f"unsafe: T > T_safe = {T_SAFE_K:g} K ({_degc(T_SAFE_K):g} degC)",
+                   xy=(0.0, top), xycoords=("axes fraction", "data"), xytext=(3, -2),
+                   textcoords="offset points", fontsize=7.5, color="red", va="top", ha="left")
     ax[3].set_ylim(top=top)
-    ax[4].set_ylabel("(e) T_inf [degC]")
+    plots.kelvin_axis(ax[4], "(e) T_inf [K]")
     ax[4].set_xlabel("time [min]")
     return plots.save(fig, path)
 
@@ -406,22 +414,22 @@ def run_observer(out: Path, quick: bool = False) -> dict:
         runs[name] = r
         summary[name] = _observer_metrics(r, c["fault_W"], T_FAULT_S)
 
-    fig, ax = plots.panels(4, title="Fault detector and estimator (Fig. 8)", height_per=1.8)
+    fig, ax = plots.panels(4, title="Fault detector and estimator (Fig. 8)", height_per=1.85)
     for i, (name, r) in enumerate(runs.items()):
         t_min = r.time / 60.0
         a_T, a_f = ax[2 * i], ax[2 * i + 1]
-        a_T.plot(t_min, plots.degc(r["sensor.T_meas"]), color="0.75", lw=0.6, label="T measured")
-        a_T.plot(t_min, plots.degc(r["plant.T"]), color="k", lw=1.0, label="T true")
-        a_T.plot(t_min, plots.degc(r["charger.T_hat"]), color="tab:blue", ls="--", lw=1.0,
-                 label="T_hat")
-        a_T.set_ylabel(f"({'ac'[i]}) T [degC]")
-        a_T.legend(loc="lower right", fontsize=7, ncol=3)
-        a_f.plot(t_min, r["plant.f"], color="k", lw=1.0, label="f true")
-        a_f.plot(t_min, r["charger.f_hat"], color="tab:blue", lw=1.0, label="f_hat")
-        a_f.axhline(F_TH_W, color="k", ls=":", lw=0.8, label="f_th")
+        a_T.plot(t_min, r["sensor.T_meas"], color="0.75", lw=0.6, label="T measured (0.1 K noise)")
+        a_T.plot(t_min, r["plant.T"], color="k", lw=1.0, label="T true")
+        a_T.plot(t_min, r["charger.T_hat"], color="tab:blue", ls="--", lw=1.0,
+                 label="T_hat (observer)")
+        plots.kelvin_axis(a_T, f"({'ac'[i]}) T [K]")
+        a_f.plot(t_min, r["plant.f"], color="k", lw=1.0, label="f true (fault heat)")
+        a_f.plot(t_min, r["charger.f_hat"], color="tab:blue", lw=1.0, label="f_hat (observer)")
+        plots.limit_line(a_f, F_TH_W, f"f_th = {F_TH_W:g} W: detection threshold", color="k", va="top")
         a_f.set_ylabel(f"({'bd'[i]}) f [W]")
-        a_f.legend(loc="upper left", fontsize=7, ncol=3)
-        a_T.set_title(name.replace("_", " "), fontsize=9, loc="left")
+        handles = a_T.get_legend_handles_labels()[0] + a_f.get_legend_handles_labels()[0]
+        plots.legend_above(a_T, ncol=3, fontsize=7, handles=handles,
+                           title=plots.label(name), title_fontsize=8)
     ax[-1].set_xlabel("time [min]")
     plots.save(fig, out / "fig8_observer.png")
 
@@ -429,14 +437,15 @@ def run_observer(out: Path, quick: bool = False) -> dict:
     for name, r in runs.items():
         t_min = r.time / 60.0
         c = "tab:blue" if name == "no_fault" else "tab:red"
-        ax[0].plot(t_min, r["plant.SOC"], color=c, lw=1.0, label=f"SOC ({name})")
-        ax[0].plot(t_min, r["charger.SOC_hat"], color=c, ls="--", lw=1.0, label="SOC_hat")
-        ax[1].plot(t_min, r["charger.theta_hat"] / r["plant.theta"], color=c, lw=1.0, label=name)
-        ax[2].plot(t_min, r["charger.R_hat"] / r["plant.R"], color=c, lw=1.0, label=name)
+        what = plots.label(name)
+        ax[0].plot(t_min, r["plant.SOC"], color=c, lw=1.0, label=f"SOC true, {what}")
+        ax[0].plot(t_min, r["charger.SOC_hat"], color=c, ls="--", lw=1.0, label=f"SOC_hat, {what}")
+        ax[1].plot(t_min, r["charger.theta_hat"] / r["plant.theta"], color=c, lw=1.0, label=what)
+        ax[2].plot(t_min, r["charger.R_hat"] / r["plant.R"], color=c, lw=1.0, label=what)
     ax[0].set_ylabel("SOC [1]")
-    ax[0].legend(fontsize=7, ncol=2)
-    ax[1].set_ylabel("theta_hat/theta [1]")
-    ax[2].set_ylabel("R_hat/R [1]")
+    plots.legend_above(ax[0], ncol=2, fontsize=7)
+    ax[1].set_ylabel("theta_hat / theta [1]")
+    ax[2].set_ylabel("R_hat / R [1]")
     ax[2].set_xlabel("time [min]")
     plots.save(fig, out / "fig8_states.png")
 
@@ -759,20 +768,31 @@ def run_entropy(out: Path, quick: bool = False) -> dict:
 
     fig, ax = plots.panels(4, title=f"Entropy effect after a {F_CASE_2_W:g} W fault (Fig. 11)")
     colors = {"keep_current": "tab:red", "zero_current": "k", "discharge_I_L": "tab:blue"}
+    weights = {"default": "our weights", "paper_betas": "paper's weights"}
     for v, ls in (("default", "-"), ("paper_betas", "--")):
         for p, r in runs[v].items():
             t_min = r.time / 60.0
-            kw = dict(color=colors[p], ls=ls, lw=1.1, label=f"{p} ({v})")
-            ax[0].plot(t_min, plots.degc(r["plant.T"]), **kw)
+            kw = dict(color=colors[p], ls=ls, lw=1.1, label=f"{plots.label(p)} ({weights[v]})")
+            ax[0].plot(t_min, r["plant.T"], **kw)
             ax[1].plot(t_min, r["plant.I"], **kw)
             ax[2].plot(t_min, r["plant.SOC"], **kw)
             ax[3].plot(t_min, r["plant.Q_reversible"] * 1e3, **kw)
-    ax[0].set_ylabel("T [degC]")
-    ax[0].legend(fontsize=6, ncol=2)
-    ax[1].set_ylabel("I [A]")
+    plots.kelvin_axis(ax[0], "T [K]")
+    from matplotlib.lines import Line2D
+
+    # colour: what Mode 2 does after the detection; line style: the weights
+    b_ours, b_paper = variants["default"][1], variants["paper_betas"][1]
+    handles = [Line2D([], [], color=colors[p], lw=1.1, label=plots.label(p)) for p in POLICIES]
+    handles += [Line2D([], [], color="grey", ls="-", lw=1.1,
+                       label=f"our weights (beta2 = {b_ours[0]:g}, beta3 = {b_ours[1]:g})"),
+                Line2D([], [], color="grey", ls="--", lw=1.1,
+                       label=f"paper's weights (beta2 = {b_paper[0]:g}, beta3 = {b_paper[1]:g})")]
+    plots.legend_above(ax[0], ncol=3, fontsize=7, handles=handles)
+    ax[1].set_ylabel("I [A] (>0 discharge)")
     ax[2].set_ylabel("SOC [1]")
-    ax[2].axhline(soc_low, color="grey", ls=":", lw=0.8)
-    ax[3].set_ylabel("Q_rev [mW]")
+    plots.limit_line(ax[2], soc_low, f"SOC_low = {soc_low:.3f}: the entropy changes sign",
+                     va="top")
+    ax[3].set_ylabel("Q_rev [mW]\n(< 0: entropic cooling)")
     ax[3].set_xlabel("time [min]")
     plots.save(fig, out / "fig11_entropy.png")
     # T relative to the zero-current run: the differences are hundredths of a kelvin
@@ -782,10 +802,12 @@ def run_entropy(out: Path, quick: bool = False) -> dict:
         for p, r in runs[v].items():
             n = min(len(r.time), len(ref.time))
             a.plot(r.time[:n] / 60.0, (r["plant.T"][:n] - ref["plant.T"][:n]) * 1e3,
-                   color=colors[p], label=p)
+                   color=colors[p], label=plots.label(p))
         a.set_ylabel("dT [mK]")
-        a.set_title(f"{v}: SOC_0 {variants[v][0]}, betas {variants[v][1]}", fontsize=8, loc="left")
-    ax[0].legend(fontsize=7)
+        b2, b3 = variants[v][1]
+        a.set_title(f"from SOC {variants[v][0]:g}, weights beta2 = {b2:g}, beta3 = {b3:g}"
+                    + (" (the paper's)" if (b2, b3) == tuple(PAPER_BETAS) else ""), fontsize=8, loc="left")
+    ax[0].legend(loc="upper left", fontsize=7)  # every run is at dT = 0 before the detection
     ax[-1].set_xlabel("time [min]")
     plots.save(fig, out / "fig11_difference.png")
 

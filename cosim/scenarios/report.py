@@ -58,14 +58,22 @@ def write_table(path: Path, header: list[str], rows: list[list]) -> Path:
     return path
 
 
-def markdown_table(header: list[str], rows: list[list]) -> str:
-    def fmt(v):
+def markdown_table(header: list[str], rows: list[list], formats: list[str | None] | None = None) -> str:
+    """A Markdown table; ``formats``: a format spec per column (None: the default, four
+    significant digits below 100, whole numbers above), so that a number is shown with
+    the precision it has (an end SOC of 0.9795 is not 0.98)."""
+    def fmt(v, spec):
+        if isinstance(v, float) and not math.isfinite(v):
+            return "-"
+        if spec and isinstance(v, (int, float)) and not isinstance(v, bool):
+            return format(v, spec)
         if isinstance(v, float):
-            return f"{v:.0f}" if abs(v) >= 100 else f"{v:.3g}"
+            return f"{v:.0f}" if abs(v) >= 100 else f"{v:.4g}"
         return str(v)
 
+    specs = list(formats or []) + [None] * (len(header) - len(formats or []))
     lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
-    lines += ["| " + " | ".join(fmt(v) for v in r) + " |" for r in rows]
+    lines += ["| " + " | ".join(fmt(v, f) for v, f in zip(r, specs)) + " |" for r in rows]
     return "\n".join(lines)
 
 

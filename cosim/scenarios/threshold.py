@@ -271,24 +271,29 @@ def _run(out: Path, quick: bool, executor) -> dict:
     ax[0].set_xlabel("max f_hat per no-fault run (t >= 60 s) [W]")
     ax[0].set_ylabel("runs")
     ax[0].legend(fontsize=7)
-    pos, labels = [], []
+    # one group per fault size; in it the delays with the chosen threshold (green) and
+    # with the paper's (black), each run a dot
+    rules = (("f_th", "delay_f_th_s", "tab:green", f"detected with the chosen f_th = {f_th:.2f} W"),
+             ("paper", "delay_paper_s", "k", f"detected with the paper's f_th = {F_TH_PAPER_W:g} W"))
     for i, f in enumerate(FAULTS_W):
-        for j, (key, col) in enumerate((("f_th", "delay_f_th_s"), ("paper", "delay_paper_s"))):
+        for j, (key, col, color, label) in enumerate(rules):
             d = det.column(col)[fW == f]
             x = 3 * i + j
             ok = d[np.isfinite(d)]
             ax[1].scatter(np.full(len(ok), x) + np.linspace(-0.2, 0.2, len(ok)), ok, s=8,
-                          color="tab:green" if key == "f_th" else "k")
+                          color=color, label=label if i == 0 else None)
             n_miss = int(np.sum(~np.isfinite(d)))
             if n_miss:
                 ax[1].annotate(f"{n_miss} not\ndetected", (x, WINDOW_S), fontsize=6, ha="center",
                                va="top")
-            pos.append(x)
-            labels.append(f"{f:g} W\n{'f_th' if key == 'f_th' else '2 W'}")
-    ax[1].set_xticks(pos, labels, fontsize=7)
+    ax[1].set_xticks([3 * i + 0.5 for i in range(len(FAULTS_W))],
+                     [f"{f:g} W fault ({len(det.column('delay_f_th_s')[fW == f])} runs)" for f in FAULTS_W],
+                     fontsize=8)
+    ax[1].set_xlim(-0.8, 3 * len(FAULTS_W) - 1.2)
     ax[1].set_ylabel("detection delay [s]")
     ax[1].set_ylim(0.0, WINDOW_S * 1.05)
-    ax[1].axhline(60.0, color="grey", ls=":", lw=0.8)
+    plots.limit_line(ax[1], 60.0, "60 s: the detection bound the foreign-plants study checks", color="grey")
+    ax[1].legend(fontsize=7, loc="upper right")
     plots.save(fig, out / "threshold.png")
 
     # report ---------------------------------------------------------------------------

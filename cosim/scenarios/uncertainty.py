@@ -69,14 +69,31 @@ def run(out: Path, quick: bool = False) -> dict:
     for s in th_scales:  # (b) theta: the slice (B_i) at a wrong theta
         runs[("theta", s)] = _charge(theta6, R6, model, table, theta6 * s)
 
-    fig, ax = plots.panels(2, title="Optimal current in month six under parameter uncertainty (Fig. 6)")
+    # the charge takes the first quarter hour; each parameter gets its profile and, as
+    # the profiles lie within a fraction of a percent, its difference from the nominal one
+    fig, ax = plots.panels(4, title="Optimal current in month six under parameter uncertainty (Fig. 6)",
+                           height_per=1.75)
     rows, summary = [], {"month_six_capacity_Ah": 1.0 / (3600.0 * theta6), "month_six_R_ohm": R6}
+    t_charge = max(float(r.time[np.nonzero(r["plant.I"] < 0)[0][-1]]) for r in runs.values())
+    names = {"R1C1": "R1*C1", "theta": "theta"}
     for k, (param, scales) in enumerate((("R1C1", rc_scales), ("theta", th_scales))):
         times, currents = [], []
+        nominal = runs[(param, 1.0)]
         for s in scales:
             r = runs[(param, s)]
-            c = plots.plt.cm.coolwarm((s - min(scales)) / (max(scales) - min(scales)))
-            ax[k].plot(r.time / 60.0, -r["plant.I"] / NOMINAL.one_C_A, color=c, label=f"{param} x {s:g}")
+            # the true value black, too small blue, too large red (darker further off)
+            if s == 1.0:
+                c = "k"
+            elif s < 1.0:
+                c = plots.plt.cm.Blues(0.45 + 0.55 * (1.0 - s) / (1.0 - min(scales)))
+            else:
+                c = plots.plt.cm.Reds(0.45 + 0.55 * (s - 1.0) / (max(scales) - 1.0))
+            rate = -r["plant.I"] / NOMINAL.one_C_A
+            label = f"{names[param]} x {s:g}" + (" (true value)" if s == 1.0 else "")
+            ax[2 * k].plot(r.time / 60.0, rate, color=c, lw=1.0, label=label)
+            n = min(len(r.time), len(nominal.time))
+            diff = (nominal["plant.I"][:n] - r["plant.I"][:n]) / NOMINAL.one_C_A * 100.0
+            ax[2 * k + 1].plot(r.time[:n] / 60.0, diff, color=c, lw=1.0, label=label)
             t_c = charge_time(r.time, r["plant.SOC"], 0.65, 0.90)
             cc = -r["plant.I"][(r["plant.SOC"] > 0.65) & (r["plant.SOC"] < 0.9)]
             times.append(t_c)
@@ -86,9 +103,11 @@ def run(out: Path, quick: bool = False) -> dict:
                           "mean_current_A": currents,
                           "charge_time_spread_pct": 100.0 * (max(times) - min(times)) / np.median(times),
                           "current_spread_pct": 100.0 * (max(currents) - min(currents)) / np.median(currents)}
-        ax[k].set_ylabel("charge rate [C]")
-        ax[k].legend(fontsize=7, ncol=3)
-    ax[1].set_xlabel("time [min]")
+        ax[2 * k].set_ylabel(f"({'ac'[k]}) charge\nrate [C]")
+        ax[2 * k + 1].set_ylabel(f"({'bd'[k]}) minus the true\nmodel's [% of 1C]")
+        plots.legend_above(ax[2 * k], ncol=len(scales), fontsize=7)
+    ax[-1].set_xlabel("time [min]")
+    ax[-1].set_xlim(-0.2, 1.05 * t_charge / 60.0)
     plots.save(fig, out / "fig6_uncertainty.png")
     header = ["parameter", "scale", "t(0.65->0.9) [s]", "mean current 0.65-0.9 [A]", "V_t max [V]", "T max [K]"]
     write_table(out / "uncertainty.csv", header, rows)

@@ -230,17 +230,17 @@ def _figures(out: Path, results: dict) -> None:
     fig, ax = plots.panels(2, title="Optimal charging over the year (representative cycles)")
     for k, (name, prof) in enumerate(opt["profiles"].items()):
         c = plots.plt.cm.viridis(k / max(1, len(opt["profiles"]) - 1))
-        ax[0].plot(prof["t"] / 60.0, -prof["I"] / NOMINAL.one_C_A, color=c, label=name.replace("_", " "))
+        ax[0].plot(prof["t"] / 60.0, -prof["I"] / NOMINAL.one_C_A, color=c, label=plots.label(name))
         ax[1].plot(prof["t"] / 60.0, prof["soc"], color=c)
     ax[0].set_ylabel("charge rate [C]")
-    ax[0].legend(fontsize=8)
+    plots.legend_above(ax[0], ncol=3, fontsize=8)
     ax[1].set_ylabel("SOC [1]")
     ax[1].set_xlabel("time into the charge [min]")
     plots.save(fig, out / "fig5_optimal_current.png")
 
     fig, ax = plots.panels(3, title="CC-CV vs optimal over the year (Fig. 7)", sharex=False)
     for p, res in results.items():
-        kw = dict(color=plots.COLORS.get(p), label=p)
+        kw = dict(color=plots.COLORS.get(p), label=plots.label(p))
         months = np.arange(1, len(res["charge_time_065_090_s"]) + 1)
         ax[0].plot(months, np.array(res["charge_time_065_090_s"]) / 60.0, marker="o", **kw)
         rows = res["rows"]
@@ -248,7 +248,7 @@ def _figures(out: Path, results: dict) -> None:
         ax[2].plot(rows[:, 0], (rows[:, 3] - 1.0) * 100.0, **kw)
     ax[0].set_xlabel("month")
     ax[0].set_ylabel("t(SOC 0.65->0.9) [min]")
-    ax[0].legend(fontsize=8)
+    plots.legend_above(ax[0], ncol=4, fontsize=8)  # not over the curves
     ax[1].set_ylabel("capacity fade [%]")
     ax[2].set_ylabel("resistance rise [%]")
     ax[2].set_xlabel("day")
