@@ -407,7 +407,9 @@ def test_cli_runs_a_spec_and_resumes(tmp_path, battery_fmu, capsys):
     rows = read_rows(tmp_path / "result" / "summary.csv")
     assert len(rows) == 2 and {r["status"] for r in rows} == {"ok"}
     assert main(["sweep", str(path), "--no-progress", "--no-plots"]) == 0
-    assert "executed 0, skipped 2" in capsys.readouterr().out
+    # a rerun of a finished sweep says so (issue 22: not "0.9 s on none")
+    rerun = capsys.readouterr().out
+    assert "all 2 runs had finished before" in rerun and "nothing run" in rerun and "on none" not in rerun
     assert main(["sweep", str(path), "--dry-run"]) == 0
     listing = capsys.readouterr().out
     assert all(r["run_id"] in listing for r in rows)

@@ -9,8 +9,10 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import numpy as np
+
 from ..cell import NOMINAL
-from ..control import ChargeController, GainTable, LQDesign
+from ..control import ChargeController, GainTable, LQCharger, LQDesign
 from ..control.cellmodel import DEFAULT_MODEL
 from ..master import System
 from .. import plots
@@ -44,8 +46,6 @@ def first_minute_replan(result, window_s: float = 300.0) -> tuple[float, float] 
     ``window_s`` (a re-plan lifting it back to the optimum) and how far below the current
     just after it the current had dipped before it; None if it never steps up by more
     than 0.5 %."""
-    import numpy as np
-
     t = np.asarray(result.time)
     i = -np.asarray(result["plant.I"])
     n = min(int(np.searchsorted(t, window_s)), len(i))
@@ -77,11 +77,12 @@ def run(out: Path, quick: bool = False) -> dict:
     replan = first_minute_replan(results["optimal"]) if "optimal" in results else None
     if replan is not None:
         t_rp, dip = replan
-        i_rp = -float(results["optimal"]["plant.I"][int(round(t_rp))]) / NOMINAL.one_C_A
+        r_opt = results["optimal"]
+        i_rp = -float(r_opt["plant.I"][int(np.searchsorted(r_opt.time, t_rp))]) / NOMINAL.one_C_A
         ax[0].annotate(f"LQ re-plan at {t_rp:.0f} s: a {dip * 100:.1f} % dip\nwhile the SOC "
                        f"estimate settles\n(explained in report.md)", xy=(t_rp / 60.0, i_rp * 0.99),
                        xytext=(0.55, 0.5), textcoords="axes fraction", fontsize=7.5, va="bottom",
-                       arrowprops=dict(arrowstyle="->", lw=0.8, color="0.3"))
+                       arrowprops={"arrowstyle": "->", "lw": 0.8, "color": "0.3"})
     ax[1].set_ylabel("V_t [V]")
     plots.limit_line(ax[1], NOMINAL.V_max_V, f"V_max = {NOMINAL.V_max_V:g} V (CV phase)", va="top",
                      side="left")
@@ -113,16 +114,18 @@ def run(out: Path, quick: bool = False) -> dict:
     notch = ""
     if replan is not None:
         t_rp, dip = replan
+        lq = LQCharger(table=table)  # its re-plan rules are the ones the charge used
         notch = (f"\n\nThe dip of the optimal current in the first minute (up to {dip * 100:.1f} % "
                  f"below the constant optimum, back at {t_rp:.0f} s): the LQ charger takes its gains "
                  f"at the time to go of its plan, made from the estimator's first SOC estimate (an "
                  f"inversion of the flat LFP OCV at the first measurement). While the estimate "
                  f"settles it rises faster than coulomb counting, so the state is ahead of the plan "
-                 f"and the gains give less current; the periodic re-plan (every 60 s, or at once "
-                 f"when the estimate moved 0.005 beyond coulomb counting) restores the optimum.")
+                 f"and the gains give less current; the periodic re-plan (every "
+                 f"{lq.replan_period:g} s, or at once when the estimate moved "
+                 f"{lq.replan_soc:g} beyond coulomb counting) restores the optimum.")
     write_report(out, "Charge from SOC 0.6 to 0.98", [
-        ("Result", body + "\n\nT in K as in summary.json and the CSV files (298.15 K = 25 degC)."
-         + notch + "\n\n![charge](charge.png)"),
+        ("Result", (body + "\n\nT in K as in summary.json and the CSV files (298.15 K = 25 degC)."
+                    + notch + "\n\n![charge](charge.png)")),
         ("Paper", "Sec. 4.2 / Fig. 7a: the optimal charger's time from SOC 0.65 to 0.9 lies near the "
                   "2C time early in life and between the 1C and 2C times later."),
     ])

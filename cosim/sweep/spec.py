@@ -1,15 +1,16 @@
 """TOML sweep specs for ``cosim sweep SPEC``.
 
-Example (every table but ``[sweep]`` is optional)::
+Example, a spec in ``examples/`` of a checkout (every table but ``[sweep]`` is optional;
+``examples/charge_mc.toml`` is a smaller one, run by the README)::
 
     [sweep]
     function = "cosim.sweep.runs:charge_run"   # package.module:function (required)
     name = "charge-mc"                         # label, default the function's name
     seed = 1                                   # sweep seed (default 0)
     samples = 100                              # samples per grid point (needed with [random])
-    out = "out/sweeps/charge-mc"               # output folder (default out/sweeps/NAME)
+    out = "../out/sweeps/charge-mc"            # output folder (default out/sweeps/NAME)
     workers = 2                                # local worker processes (default: cores)
-    scheduler = "tcp://10.0.0.5:8786"          # a Dask scheduler instead of local processes
+    # scheduler = "tcp://10.0.0.5:8786"        # or a Dask scheduler (not with workers)
     retry_failed = true                        # rerun failed runs on a rerun (default true)
 
     [fmus]                                     # FMUs sent to the workers, name = path
