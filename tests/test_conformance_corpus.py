@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import csv
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -265,3 +266,60 @@ def test_a_broken_archive_is_a_refused_row_and_the_next_fmu_runs(tmp_path, own_f
     assert rows[0].fmu == "a_broken.fmu" and rows[0].ran.startswith("refused: ")
     assert "not a valid FMU" in rows[0].ran and rows[0].fmpy.startswith("error: ")
     assert [(r.fmu, r.interface, r.ran) for r in rows[1:]] == [("b_ok.fmu", "cs", "yes"), ("b_ok.fmu", "me", "yes")]
+
+
+# ---- issue 22: source FMUs compiled, reasons in every failing cell, FMU output named ----
+def test_source_fmus_without_a_binary_are_compiled_and_run(tmp_path, c_host):
+    """OpenModelica's source FMUs of OMSimulator's pwmtest (win64 binaries and C sources
+    only) are compiled for this platform (cached, as run-ssp does) and run everywhere."""
+    import zipfile
+
+    folder = tmp_path / "sources"
+    folder.mkdir()
+    with zipfile.ZipFile(corpus("ssp", "pwmtest.ssp")) as z:
+        for name in z.namelist():
+            if name.endswith(".fmu"):
+                (folder / name.rsplit("/", 1)[-1]).write_bytes(z.read(name))
+    rows = conformance.run_conformance(folder, host=str(c_host), budget=20.0)
+    assert {r.fmu for r in rows} == {p.name for p in folder.glob("*.fmu")}
+    for r in rows:
+        assert r.ran == "yes" and r.fmpy == "yes" and r.host == "yes", r
+        assert "compiled from its sources" in r.notes
+    cs = [r for r in rows if r.interface == "cs" and r.max_rel_diff is not None]
+    assert cs and all(r.max_rel_diff <= CS_LIMIT for r in cs)
+
+
+def test_the_text_table_fits_120_columns_and_every_failing_cell_says_why(rows):
+    table = conformance.format_table(list(rows.values()))
+    lines = table.splitlines()
+    assert max(len(x) for x in lines) <= 120
+    text = " ".join(table.split())  # the notes are wrapped
+    failing = [(r, c) for r in rows.values() for c in ("ran", "fmpy", "host")
+               if getattr(r, c) not in ("yes", "") and not getattr(r, c).startswith("stopped at")]
+    assert failing  # Roberts' timeouts, Ticker's refusal
+    for r, c in failing:
+        reason = " ".join(getattr(r, c).split())
+        assert f"{r.fmu} ({r.interface}) {c}: {reason}" in text, (r.fmu, c, reason)
+    md = conformance.format_table(list(rows.values()), markdown=True)
+    for r, c in failing:
+        assert " ".join(getattr(r, c).split()).replace("|", "/") in md
+
+
+def test_what_fmpy_and_the_fmus_print_is_named(tmp_path, own_fmus):
+    """fmpy's CVode writes its errors from C to the process's stderr: they reach the user
+    with the FMU's name and the run (here Roberts as ME in fmpy's CVode at rtol 1e-12)."""
+    import os
+    import subprocess
+    import sys
+
+    folder = tmp_path / "stiff"
+    folder.mkdir()
+    (folder / "Roberts.fmu").symlink_to(own_fmus / "fmi3" / "Roberts.fmu")
+    root = Path(__file__).resolve().parents[1]
+    env = dict(os.environ, PYTHONPATH=os.pathsep.join([str(root), os.environ.get("PYTHONPATH", "")]))
+    p = subprocess.run([sys.executable, "-m", "cosim.cli", "conformance", str(folder), "--budget", "1",
+                        "--no-host"], env=env, capture_output=True, text=True, timeout=600, check=False)
+    assert p.returncode == 0, p.stderr
+    err = p.stderr.strip().splitlines()
+    assert any("CVode" in x for x in err), p.stderr
+    assert all(x.startswith("cosim conformance: Roberts.fmu (") for x in err), p.stderr
