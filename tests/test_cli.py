@@ -67,3 +67,49 @@ def test_every_argument_has_help_and_every_option_its_default():
                 if "default" not in text.lower():
                     missing.append(f"{name} {action.option_strings[0]}: no default in {text!r}")
     assert not missing, "\n".join(missing)
+
+
+def test_export_controller_both_honours_out(tmp_path, capsys):
+    """--fmi both --out F.fmu: F.fmu (FMI 2.0) and F-fmi3.fmu (FMI 3.0), nothing in fmus/;
+    a path without .fmu is a folder for the default names (issue 22)."""
+    from fmpy import read_model_description
+
+    from cosim.exchange.cli import controller_targets
+    from cosim.exchange.controller_fmu import default_path
+
+    before = {v: (default_path(v).stat().st_mtime if default_path(v).exists() else None) for v in (2, 3)}
+    out = tmp_path / "sub" / "cc.fmu"
+    assert cli.main(["export-controller", "--fmi", "both", "--out", str(out)]) == 0
+    printed = capsys.readouterr().out.split()
+    assert printed == [str(out), str(tmp_path / "sub" / "cc-fmi3.fmu")]
+    assert read_model_description(str(out)).fmiVersion == "2.0"
+    assert read_model_description(printed[1]).fmiVersion == "3.0"
+    assert before == {v: (default_path(v).stat().st_mtime if default_path(v).exists() else None)
+                      for v in (2, 3)}
+    assert controller_targets(str(tmp_path / "d"), "both") == [
+        (2, tmp_path / "d" / "ChargeController.fmu"), (3, tmp_path / "d" / "ChargeController-fmi3.fmu")]
+    assert controller_targets(str(out), "3") == [(3, out)]
+    assert controller_targets(None, "2") == [(2, None)]
+
+
+def test_run_all_says_which_study_how_far_and_how_long(tmp_path, monkeypatch):
+    """cosim run all prints a line as each study starts and ends, with its key numbers."""
+    from cosim import scenarios
+
+    def fake(name):
+        def run(out, quick=False):
+            out.mkdir(parents=True, exist_ok=True)
+            (out / "report.md").write_text(f"# {name}\n\nok\n")
+            return {"optimal": {"soc_end": 0.97954}} if name == "charge" else {"x": 1.5}
+        return run
+
+    monkeypatch.setattr(scenarios, "STUDIES", {n: fake(n) for n in scenarios.STUDIES})
+    lines = []
+    scenarios.run_all(tmp_path, quick=True, progress=lines.append)
+    n = len(scenarios.STUDIES) - 1  # without "all"
+    starts = [x for x in lines if x.endswith(" ...")]
+    ends = [x for x in lines if " done in " in x]
+    assert len(starts) == len(ends) == n
+    assert starts[0].startswith(f"[1/{n}] charge: running into ") and ends[-1].startswith(f"[{n}/{n}] ")
+    assert "    end SOC (target 0.98): optimal 0.9795" in lines
+    assert (tmp_path / "report.md").is_file()

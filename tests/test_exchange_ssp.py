@@ -171,3 +171,29 @@ def test_cli_export_ssp_with_a_mapped_plant_says_when_the_nominal_cell_is_used(c
     assert capsys.readouterr().err == ""
     params = read_ssp(tmp_path / "cell.ssp").component("controller").parameters
     assert params["cell_file"] == str(cell.resolve())
+
+
+def test_the_exchange_readme_table_is_what_the_runs_give(runs):
+    """cosim/exchange/README.md, "Our loop, our master and fmpy": the final SOCs and the
+    largest differences as the table shows them (issue 22: it said 0.98227)."""
+    import re
+
+    text = (ROOT / "cosim" / "exchange" / "README.md").read_text()
+    gs, jac, f = runs["gs"], runs["jacobi"], runs["fmpy"]
+    n = len(f)
+    rows = {
+        r"\| fmpy `simulate_ssp` \(Jacobi\) \| ([\d.]+) \| - \|": [f"{f['plant.SOC'][-1]:.5f}"],
+        r"\| this master, `--jacobi` \| ([\d.]+) \| ([\d.]+) \(all common signals": [
+            f"{jac.final('plant.SOC'):.5f}",
+            f"{max(np.abs(jac[x][:n] - f[x]).max() for x in ('plant.SOC', 'plant.T', 'plant.V_t')):.1f}"],
+        (r"\| this master, Gauss-Seidel \+ direct feedthrough \| ([\d.]+) \| SOC ([\d.]+), T ([\d.]+) K, "
+         r"V_t ([\d.]+) V, I_cmd ([\d.]+) A"): [
+            f"{gs.final('plant.SOC'):.5f}", f"{np.abs(gs['plant.SOC'][:n] - f['plant.SOC']).max():.4f}",
+            f"{np.abs(gs['plant.T'][:n] - f['plant.T']).max():.3f}",
+            f"{np.abs(gs['plant.V_t'][:n] - f['plant.V_t']).max():.3f}",
+            f"{np.abs(gs['controller.I_cmd'][:n] - f['controller.I_cmd']).max():.2f}"],
+    }
+    for phrase, measured in rows.items():
+        m = re.search(phrase, text)
+        assert m, phrase
+        assert list(m.groups()) == measured, (m.group(0), measured)

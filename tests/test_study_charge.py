@@ -21,3 +21,36 @@ def test_charge_study_writes_results_and_orders_charge_times(tmp_path, battery_f
         assert (tmp_path / f).stat().st_size > 0
     header = (tmp_path / "charge_optimal.csv").read_text().splitlines()[0]
     assert header.split(",")[0].strip('"') == "time"
+
+
+def test_charge_prints_its_key_numbers_and_reports_them_with_their_precision(tmp_path, battery_fmu, capsys):
+    """Issue 22: the terminal shows the key numbers, report.md the end SOC as 0.9795 (not
+    0.98), T in K as the CSV files and summary.json, and the first-minute dip of the
+    optimal current explained with the numbers of this run."""
+    import re
+
+    from cosim.scenarios.charge import first_minute_replan
+    from cosim.recorder import read_csv
+
+    assert main(["run", "charge", "--quick", "--out", str(tmp_path)]) == 0
+    out = capsys.readouterr().out
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    soc = summary["optimal"]["soc_end"]
+    assert f"end SOC (target 0.98): optimal {soc:.4f}" in out
+    assert f"T max [K]: optimal {summary['optimal']['T_max_K']:.2f}" in out
+    report = (tmp_path / "report.md").read_text()
+    row = next(x for x in report.splitlines() if x.startswith("| LQ optimal |"))
+    assert f"| {soc:.4f} |" in row and f"| {summary['optimal']['T_max_K']:.2f} |" in row
+    assert "| T max [K] |" in report
+
+    class _R:  # the recorded optimal run, as first_minute_replan reads a Result
+        def __init__(self, sig):
+            self.sig, self.time = sig, sig["time"]
+
+        def __getitem__(self, name):
+            return self.sig[name]
+
+    t_rp, dip = first_minute_replan(_R(read_csv(tmp_path / "charge_optimal.csv")))
+    assert 1.0 < t_rp < 300.0 and 0.0 < dip < 0.1
+    m = re.search(r"up to ([\d.]+) % below the constant optimum, back at (\d+) s", report)
+    assert m and m.groups() == (f"{dip * 100:.1f}", f"{t_rp:.0f}")

@@ -553,3 +553,26 @@ def test_main_guard_recognised_in_its_forms():
                      'if __name__ == "__main__":\n    pass\nelse:\n    run()\n'  # 8-11: else is not
                      'run()\n')                                             # 12: not
     assert [_guarded(tree, n) for n in (3, 5, 7, 9, 11, 12)] == [True, True, False, True, False, False]
+
+
+def test_distributions_names_results_and_leaves_out_repeated_panels():
+    """Issue 22: a result that is another plus a constant in every run (n_steps =
+    charge_time_s + 1) gets no panel but a footnote; titles name the quantity and unit."""
+    from cosim.sweep.report import _classify, _footnote, result_label
+
+    t = [600.0, 750.0, 1200.0, float("nan")]
+    ok = [{"status": "ok", "result": {"charge_time_s": x, "n_steps": x + 1, "T_max_K": 300.0 + i,
+                                      "const": 2.0, "never": float("nan")}}
+          for i, x in enumerate(t)]
+    # n_steps is NaN where charge_time_s is: both finite in the same runs
+    ok[-1]["result"]["n_steps"] = float("nan")
+    spread, constant, empty, copies = _classify(ok, ["charge_time_s", "n_steps", "T_max_K", "const", "never"])
+    assert spread == ["charge_time_s", "T_max_K"]
+    assert constant == {"const": 2.0} and empty == ["never"]
+    assert copies == {"n_steps": ("charge_time_s", pytest.approx(1.0), pytest.approx(1.0))}
+    assert "n_steps = charge_time_s + 1 in every run" in _footnote(constant, empty, 0, copies)
+    # two runs: any two results are affine through two points - not a copy
+    assert _classify(ok[:2], ["charge_time_s", "n_steps"])[3] == {}
+    assert result_label("T_max_K") == "T max [K] (T_max_K)"
+    assert result_label("V_t_max_V") == "V_t max [V] (V_t_max_V)"
+    assert result_label("charge_time_s") == "charge time [s] (charge_time_s)"
