@@ -118,8 +118,10 @@ def test_missing_and_unknown_limits_name_file_and_key(fmus, tmp_path):
         PlantMap.load(typo)
     # the CLI: the missing key given as a flag; a default rating is a warning
     only_v = _map_variant(tmp_path, lambda t: t.split("[limits]")[0] + "[limits]\nV_min_V = 2.0\n", "onlyv.toml")
+    # a missing [limits] key is invalid input: exit status 2, before any experiment (issue 22)
     assert main(["identify", str(fmus["ecm2rc"]), "--map", str(only_v), "--out", str(tmp_path / "cli.toml"),
-                 "--quiet"]) == 1
+                 "--quiet"]) == 2
+    assert not (tmp_path / "cli.toml").exists() and not (tmp_path / "cli_report.md").exists()
     assert main(["identify", str(fmus["ecm2rc"]), "--map", str(only_v), "--out", str(tmp_path / "cli.toml"),
                  "--limit", "V_max_V=3.6", "--quiet"]) == 0
     text = (tmp_path / "cli.toml").read_text()
