@@ -528,7 +528,7 @@ def verify_data(path, infos: Iterable[zipfile.ZipInfo] | None = None,
                 raise _err(p, f"entry {zi.filename!r} is corrupt: {e} (its data do not match the "
                               f"archive's CRC-32 or cannot be decompressed: a damaged or altered "
                               f"file)", entry=zi.filename) from None
-            except Exception as e:  # lzma/bz2 errors
+            except Exception as e:  # noqa: BLE001 - lzma/bz2 errors
                 raise _err(p, f"entry {zi.filename!r} is corrupt: {type(e).__name__}: {e}",
                            entry=zi.filename) from None
 

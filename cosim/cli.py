@@ -480,6 +480,6 @@ def build_parser() -> argparse.ArgumentParser:
 if __name__ == "__main__":
     # `python -m cosim.cli`: run the imported module, so that its exception classes are
     # the ones the other modules import (cosim.cli.UsageError, not __main__.UsageError)
-    from cosim.cli import main as _main
+    from cosim.cli import main as _main  # noqa: PLW0406 - the importable module, see above
 
     sys.exit(_main())

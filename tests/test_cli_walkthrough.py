@@ -12,7 +12,6 @@ import zipfile
 from pathlib import Path
 
 import pytest
-
 from _plant import OWN_PORT_MAP
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -230,8 +229,9 @@ def test_bad_input_is_one_line_exit_2_and_leaves_nothing(case, argv, says, files
 
 
 def test_every_sub_command_is_walked():
-    from cosim.cli import build_parser
     from test_cli import _subparsers
+
+    from cosim.cli import build_parser
 
     walked = {c[1][0] for c in CASES}
     assert {name for name, _ in _subparsers(build_parser())} == walked

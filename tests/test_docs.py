@@ -162,7 +162,7 @@ def test_identify_statistics_in_the_readmes_are_the_benchmark_figures():
 
 def _block_after(text: str, heading: str, lang: str = "python") -> str:
     sec = text.split(heading, 1)[1]
-    return re.search(r"```" + lang + r"\n(.*?)```", sec, re.S).group(1)
+    return re.search(r"```" + lang + r"\n(.*?)```", sec, re.DOTALL).group(1)
 
 
 def _env():
@@ -175,7 +175,7 @@ def test_the_master_example_prints_what_the_readme_says(tmp_path, battery_fmus):
     text = README.read_text()
     heading = "## The master: a co-simulation in a few lines"
     code = _block_after(text, heading)
-    printed = re.search(r"It prints\n\n```\n(.*?)```", text.split(heading, 1)[1], re.S).group(1)
+    printed = re.search(r"It prints\n\n```\n(.*?)```", text.split(heading, 1)[1], re.DOTALL).group(1)
     (tmp_path / "fmus").symlink_to(Path(battery_fmus["2.0"]).parent)
     (tmp_path / "example.py").write_text(code)
     p = subprocess.run([sys.executable, "example.py"], cwd=tmp_path, env=_env(), capture_output=True,
@@ -188,7 +188,7 @@ def test_the_master_example_prints_what_the_readme_says(tmp_path, battery_fmus):
 def _readme_commands(prefix: str) -> list[str]:
     """The README's shell lines that start with ``prefix`` (comments stripped)."""
     out = []
-    for block in re.findall(r"```bash\n(.*?)```", README.read_text(), re.S):
+    for block in re.findall(r"```bash\n(.*?)```", README.read_text(), re.DOTALL):
         for line in block.splitlines():
             line = line.split("  #")[0].strip()
             if line.startswith(prefix):

@@ -29,8 +29,8 @@ def test_charge_prints_its_key_numbers_and_reports_them_with_their_precision(tmp
     optimal current explained with the numbers of this run."""
     import re
 
-    from cosim.scenarios.charge import first_minute_replan
     from cosim.recorder import read_csv
+    from cosim.scenarios.charge import first_minute_replan
 
     assert main(["run", "charge", "--quick", "--out", str(tmp_path)]) == 0
     out = capsys.readouterr().out

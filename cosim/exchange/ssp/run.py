@@ -207,7 +207,7 @@ def build_system(path, step: float | None = None, *, workdir, method: str = "gau
     report = report or _report_default
     path = Path(path)
     flat = flat or read_ssp(path)
-    h = step or flat.step
+    h = step if step is not None else flat.step  # step=0 is an error below, not "none given"
     if h is None:
         h = DEFAULT_STEP
         report(f"{path.name}: the SSD suggests no step size; using {h} s (give step=/--step)")
@@ -313,7 +313,9 @@ def simulate_with_fmpy(path: str | os.PathLike, t_end: float | None = None, step
             p.value = v
             p.type = "Integer" if isinstance(v, int) and not isinstance(v, bool) else "Real"
             ps.parameters.append(p)
-    h = step or flat.step or DEFAULT_STEP
+    h = step if step is not None else (flat.step or DEFAULT_STEP)
+    if not (h > 0):
+        raise SspError(f"step must be positive, got {h!r}", archive=path)
     T = t_end if t_end is not None else flat.stop_time
     return simulate_ssp(str(path), start_time=flat.start_time, stop_time=T, step_size=h,
                         parameter_set=ps)
