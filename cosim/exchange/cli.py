@@ -59,15 +59,16 @@ def _cell(path, option: str = "--cell"):
         raise UsageError(msg if str(path) in msg else f"{option} {path}: {msg}") from None
 
 
-def _plant_fmu(path, option: str, interface: str | None = None):
+def _plant_fmu(path, option: str, interface: str | None = None, need_binary: bool = True):
     """Check a plant FMU before any work: it exists, is a sound archive (CRCs included), has
-    a valid model description and a binary for this platform (one-line error, exit 2)."""
+    a valid model description and (``need_binary``) a binary for this platform (one-line
+    error, exit 2)."""
     from cosim import archive
     from cosim.cli import UsageError, input_file
 
     input_file(path, option, "FMU")
     try:
-        return archive.check_fmu(path, interface=interface)
+        return archive.check_fmu(path, interface=interface, need_binary=need_binary)
     except archive.FmuArchiveError as e:
         raise UsageError(f"{option} {e}" if not str(e).startswith(str(path)) else str(e)) from None
 
@@ -230,11 +231,12 @@ def _cmd_export_ssp(args) -> int:
         raise UsageError("--c-rate is the CC-CV rate: it needs --mode1 cccv")
     pmap = PlantMap.load(args.map) if args.map else None
     if args.plant:
+        # no binary needed: an SSP may carry a source FMU (run-ssp compiles it)
         plant = Path(args.plant)
-        _plant_fmu(plant, "--plant", pmap.interface if pmap else None)
+        _plant_fmu(plant, "--plant", pmap.interface if pmap else None, need_binary=False)
     elif pmap is not None:
         plant = pmap.fmu_path()
-        _plant_fmu(plant, f"--map {args.map}: [plant] fmu", pmap.interface)
+        _plant_fmu(plant, f"--map {args.map}: [plant] fmu", pmap.interface, need_binary=False)
     else:
         plant = None
     if args.controller:

@@ -166,11 +166,14 @@ def _fig_ocv(ident, out: Path):
     o = ident.ocv
     ax[0].plot(o.soc_ch, o.V_ch, lw=0.8, label="C/%g charge" % ident.slow_rate_h)
     ax[0].plot(o.soc_dis, o.V_dis, lw=0.8, label="C/%g discharge" % ident.slow_rate_h)
-    ax[0].plot(o.soc, o.ocv, "k.", ms=2, label="OCV table")
+    ax[0].plot(o.soc, o.ocv, "k.", ms=2, label="OCV table (their mean)")
+    lim = ident.limits
+    plots.limit_line(ax[0], lim["V_max_V"], f"V_max = {lim['V_max_V']:g} V (rating)", va="top", side="left")
+    plots.limit_line(ax[0], lim["V_min_V"], f"V_min = {lim['V_min_V']:g} V (rating)", side="right")
     ax[0].set_ylabel("V [V]")
-    ax[0].legend(fontsize=8)
+    ax[0].legend(fontsize=8, loc="center right")  # below the plateau, above V_min
     ax[1].plot(o.soc, o.half_gap * 1e3)
-    ax[1].set_ylabel("half gap [mV]")
+    ax[1].set_ylabel("half the charge -\ndischarge gap [mV]")
     ax[1].set_xlabel("SOC [1]")
     plots.save(fig, out)
 
@@ -220,11 +223,11 @@ def _fig_thermal(ident, out: Path):
 
     th = ident.thermal
     fig, ax = plots.panels(1, title=f"Heater and coolant steps of {ident.fmu.name}")
-    ax[0].plot(th.t / 60.0, th.T - 273.15, label="plant")
-    ax[0].plot(th.t / 60.0, th.T_model - 273.15, "--", label="lumped fit")
-    ax[0].set_ylabel("T [degC]")
+    ax[0].plot(th.t / 60.0, th.T, label="plant")
+    ax[0].plot(th.t / 60.0, th.T_model, "--", label="lumped fit (m*cp, h*A)")
+    plots.kelvin_axis(ax[0], "T [K]")  # K as in the cell file
     ax[0].set_xlabel("time [min]")
-    ax[0].legend(fontsize=8)
+    plots.legend_above(ax[0], ncol=2, fontsize=8)
     plots.save(fig, out)
 
 
@@ -234,11 +237,11 @@ def _fig_entropy(ident, out: Path):
     fig, ax = plots.panels(1, title=f"Rest-voltage temperature coefficient of {ident.fmu.name}")
     if ident.entropy_points:
         s, mu = zip(*ident.entropy_points)
-        ax[0].plot(s, np.array(mu) * 1e3, "o", label="measured")
-    ax[0].plot(ident.ocv.soc, ident.mu_table * 1e3, "-", label="table")
+        ax[0].plot(s, np.array(mu) * 1e3, "o", label="measured (rest voltages at two temperatures)")
+    ax[0].plot(ident.ocv.soc, ident.mu_table * 1e3, "-", label="the cell file's table")
     ax[0].set_ylabel("dOCV/dT [mV/K]")
     ax[0].set_xlabel("SOC [1]")
-    ax[0].legend(fontsize=8)
+    plots.legend_above(ax[0], ncol=2, fontsize=8)
     plots.save(fig, out)
 
 
