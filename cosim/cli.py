@@ -383,6 +383,7 @@ def _dispatch(args) -> int:
     command created and left empty are removed when it fails."""
     where = f"cosim {args.command}"
     _one_line_warnings(where)
+    _CREATED.clear()  # only this command's folders (main() may run several in one process)
     rc = 1
     try:
         rc = args.func(args)
