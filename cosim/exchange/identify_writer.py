@@ -166,34 +166,55 @@ def _fig_ocv(ident, out: Path):
     o = ident.ocv
     ax[0].plot(o.soc_ch, o.V_ch, lw=0.8, label="C/%g charge" % ident.slow_rate_h)
     ax[0].plot(o.soc_dis, o.V_dis, lw=0.8, label="C/%g discharge" % ident.slow_rate_h)
-    ax[0].plot(o.soc, o.ocv, "k.", ms=2, label="OCV table")
+    ax[0].plot(o.soc, o.ocv, "k.", ms=2, label="OCV table (their mean)")
+    lim = ident.limits
+    plots.limit_line(ax[0], lim["V_max_V"], f"V_max = {lim['V_max_V']:g} V (rating)", va="top", side="left")
+    plots.limit_line(ax[0], lim["V_min_V"], f"V_min = {lim['V_min_V']:g} V (rating)", side="right")
     ax[0].set_ylabel("V [V]")
-    ax[0].legend(fontsize=8)
+    ax[0].legend(fontsize=8, loc="center right")  # below the plateau, above V_min
     ax[1].plot(o.soc, o.half_gap * 1e3)
-    ax[1].set_ylabel("half gap [mV]")
+    ax[1].set_ylabel("half the charge -\ndischarge gap [mV]")
     ax[1].set_xlabel("SOC [1]")
     plots.save(fig, out)
 
 
 def _fig_pulses(ident, out: Path):
+    """One panel per pulse temperature (the long pulses at the reference temperature, the
+    short ones warmer): measured overpotential solid, the 1-RC fit dashed, the 2-RC fit
+    dotted; the legends outside the axes, clear of the relaxation."""
+    from matplotlib.lines import Line2D
+
     from cosim import plots
     from cosim.exchange.identify_fits import _unit_response, hysteresis_response
 
-    fig, ax = plots.panels(1, title=f"Current pulses of {ident.fmu.name}: overpotential and fits")
-    for p in ident.pulses:
-        l, = ax[0].plot(p.t, p.eta * 1e3, lw=0.8, label=f"{p.label}")
-        for fit, ls in ((ident.rc1, "--"), (ident.rc2, ":")):
-            model = p.R0 * np.concatenate([[0.0], p.I_seq])
-            for R, tau in zip(fit.R, fit.tau):
-                model = model + R * _unit_response(p.I_seq, p.step_s, tau)
-            if fit.hyst_gamma is not None and p in ident.pulses_T1:
-                A = fit.hyst_amp_V[ident.pulses_T1.index(p)]
-                Q = ident.ocv.capacity_C
-                model = model + A * np.concatenate([[0.0], hysteresis_response(p, Q, fit.hyst_gamma)])
-            ax[0].plot(p.t, model * 1e3, ls, color=l.get_color(), lw=0.8)
-    ax[0].set_ylabel("OCV - V_t [mV] (-- 1 RC, : 2 RC)")
-    ax[0].set_xlabel("time from the pulse [s]")
-    ax[0].legend(fontsize=7)
+    temps = sorted({round(p.T_K, 1) for p in ident.pulses})
+    fig, axes = plots.panels(len(temps), title=f"Current pulses of {ident.fmu.name}: "
+                                               f"overpotential and fits", width=9.0,
+                             height_per=2.8, sharex=False)
+    for ax, T in zip(axes, temps):
+        for p in (q for q in ident.pulses if round(q.T_K, 1) == T):
+            line, = ax.plot(p.t, p.eta * 1e3, lw=1.0, label=p.label.split(",")[0])
+            for fit, ls in ((ident.rc1, "--"), (ident.rc2, ":")):
+                if fit is None:
+                    continue
+                model = p.R0 * np.concatenate([[0.0], p.I_seq])
+                for R, tau in zip(fit.R, fit.tau):
+                    model = model + R * _unit_response(p.I_seq, p.step_s, tau)
+                if fit.hyst_gamma is not None and p in ident.pulses_T1:
+                    A = fit.hyst_amp_V[ident.pulses_T1.index(p)]
+                    Q = ident.ocv.capacity_C
+                    model = model + A * np.concatenate([[0.0], hysteresis_response(p, Q, fit.hyst_gamma)])
+                ax.plot(p.t, model * 1e3, ls, color=line.get_color(), lw=1.0)
+        ax.set_title(f"pulses from rest at {T - 273.15:.1f} degC", fontsize=9, loc="left")
+        ax.set_ylabel("OCV - V_t [mV]")
+        ax.set_xlabel("time from the start of the pulse [s]")
+        first = ax.legend(title="measured", fontsize=7, title_fontsize=7, loc="upper left",
+                          bbox_to_anchor=(1.01, 1.0))
+        ax.add_artist(first)
+        ax.legend(handles=[Line2D([], [], color="grey", lw=1.0, label="measured"),
+                           Line2D([], [], color="grey", lw=1.0, ls="--", label="1 RC pair fit"),
+                           Line2D([], [], color="grey", lw=1.0, ls=":", label="2 RC pairs fit")],
+                  fontsize=7, loc="lower left", bbox_to_anchor=(1.01, 0.0))
     plots.save(fig, out)
 
 
@@ -202,11 +223,11 @@ def _fig_thermal(ident, out: Path):
 
     th = ident.thermal
     fig, ax = plots.panels(1, title=f"Heater and coolant steps of {ident.fmu.name}")
-    ax[0].plot(th.t / 60.0, th.T - 273.15, label="plant")
-    ax[0].plot(th.t / 60.0, th.T_model - 273.15, "--", label="lumped fit")
-    ax[0].set_ylabel("T [degC]")
+    ax[0].plot(th.t / 60.0, th.T, label="plant")
+    ax[0].plot(th.t / 60.0, th.T_model, "--", label="lumped fit (m*cp, h*A)")
+    plots.kelvin_axis(ax[0], "T [K]")  # K as in the cell file
     ax[0].set_xlabel("time [min]")
-    ax[0].legend(fontsize=8)
+    plots.legend_above(ax[0], ncol=2, fontsize=8)
     plots.save(fig, out)
 
 
@@ -216,11 +237,11 @@ def _fig_entropy(ident, out: Path):
     fig, ax = plots.panels(1, title=f"Rest-voltage temperature coefficient of {ident.fmu.name}")
     if ident.entropy_points:
         s, mu = zip(*ident.entropy_points)
-        ax[0].plot(s, np.array(mu) * 1e3, "o", label="measured")
-    ax[0].plot(ident.ocv.soc, ident.mu_table * 1e3, "-", label="table")
+        ax[0].plot(s, np.array(mu) * 1e3, "o", label="measured (rest voltages at two temperatures)")
+    ax[0].plot(ident.ocv.soc, ident.mu_table * 1e3, "-", label="the cell file's table")
     ax[0].set_ylabel("dOCV/dT [mV/K]")
     ax[0].set_xlabel("SOC [1]")
-    ax[0].legend(fontsize=8)
+    plots.legend_above(ax[0], ncol=2, fontsize=8)
     plots.save(fig, out)
 
 
