@@ -35,6 +35,7 @@ STUDY_HELP = {
     "entropy": "Fig. 11: keep charging / zero current / discharge after detection",
     "threshold": "f_th from 200 Monte-Carlo no-fault charges; detection delays",
     "foreign-plants": "identify five foreign plant FMUs, then charges, a 5 W fault, false alarms",
+    "aging-pybamm": "every charger 100 fast-charge cycles on a PyBaMM cell with SEI and plating",
     "all": "every study above into OUT/<study>, and one OUT/report.md",
 }
 

@@ -46,6 +46,7 @@ STUDY_EXTRAS = {
     "year-check": ("aging",),
     "uncertainty": ("aging",),
     "foreign-plants": ("export", "pybamm"),
+    "aging-pybamm": ("pybamm", "aging"),
 }
 _QUICK_SKIPS = {"foreign-plants": ("pybamm",)}
 

@@ -24,6 +24,7 @@ _MODULES = {
     "entropy": "faults",
     "threshold": "threshold",
     "foreign-plants": "foreign_plants",
+    "aging-pybamm": "aging_pybamm",
 }
 
 
