@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import json
 import math
+from typing import ClassVar
 
 import numpy as np
 import pytest
@@ -312,6 +313,8 @@ def test_a_rerun_resumes_from_the_checkpoint(tmp_path):
     assert np.allclose(np.array(a, dtype=float), np.array(b, dtype=float), rtol=1e-12, atol=0.0,
                        equal_nan=True)
     assert resumed["blast_fade_pct"] == straight["blast_fade_pct"]
+    # one checkpoint per protocol and ambient (runs of two conditions share the folder)
+    assert [f.name for f in (tmp_path / "ck").iterdir()] == [f"cccv_2C_{st.AMBIENT_K:.2f}K.pkl"]
 
 
 def test_study_ranks_every_charger_with_both_truths(tmp_path):
@@ -320,7 +323,7 @@ def test_study_ranks_every_charger_with_both_truths(tmp_path):
     the voltage limit held; files written."""
     from cosim.scenarios import aging_pybamm as st
 
-    s = st.run(tmp_path, cycles=2, executor="serial")
+    s = st.run(tmp_path, cycles=2, executor="serial", conditions={"25C": st.AMBIENT_K})
     keys = list(st.PROTOCOLS)
     table = {r["protocol"]: r for r in s["ranking"]["table"]}
     assert set(table) == set(keys)
@@ -336,3 +339,81 @@ def test_study_ranks_every_charger_with_both_truths(tmp_path):
     for f in ("summary.json", "report.md", "ranking.csv", "capacity_vs_cycle.png", "plating_vs_sei.png",
               "charge_profiles.png", "cycles_lq.csv"):
         assert (tmp_path / f).is_file(), f
+
+
+class StepUpCharger:
+    """A stand-in session charger (the interface of cosim.control.session): plugged in, it
+    arms an LQ stack at 0.5C and asks to be woken after 300 s, when it raises the current
+    to 1.5C; it records what the study called."""
+
+    label = "step-up (test)"
+    calls: ClassVar[list] = []
+
+    def __init__(self, model):
+        self.model = model
+
+    def make_stack(self, seed, name="charger"):
+        from cosim.control import ChargeController, GainTable, LQDesign, LQWeights
+
+        w = LQWeights.for_model(self.model, I_design_c_rate=self.model.I_charge_max / self.model.one_C)
+        return ChargeController(name, model=self.model, mode1="lq", soc_r=0.0,
+                                table=GainTable(LQDesign(self.model, weights=w)),
+                                estimator=seed.estimator_kwargs(), lq={"theta_reslice": 1e9, "soc_tol": 0.0})
+
+    def plug_in(self, t, session, ctrl):
+        StepUpCharger.calls.append(("plug_in", t, session.t_depart_s, session.soc_target))
+        ctrl.mode1.set_target(session.soc_target, session.dod)
+        ctrl.mode1.I_star = 0.5 * self.model.one_C
+        return t + 300.0
+
+    def wake(self, t, ctrl):
+        StepUpCharger.calls.append(("wake", t))
+        ctrl.mode1.I_star = 1.5 * self.model.one_C  # no further wake-up (returns None)
+
+    def depart(self, t, ctrl):
+        StepUpCharger.calls.append(("depart", t))
+        ctrl.mode1.done = True
+
+    def end_cycle(self, t_s, I_A, T_K, soc0, copies=1.0):
+        StepUpCharger.calls.append(("end_cycle", float(t_s[0]), len(I_A)))
+
+
+def test_a_session_charger_is_driven_through_the_cycle(monkeypatch):
+    """The hook for session chargers (the health-aware charger of branch health): plugged in
+    at the charge start with "departure when charged", woken when it asks, its current
+    applied from then on, told of the departure and the cycle's samples."""
+    from cosim.scenarios import aging_pybamm as st
+
+    monkeypatch.setitem(st.PROTOCOLS, "step_up", {"label": StepUpCharger.label, "session": StepUpCharger})
+    StepUpCharger.calls = []
+    ch = st._Charger("step_up")
+    m = ch.model
+    cell = PybammAgingCell(st.SOC_LO, st.AMBIENT_K)
+    sig = st.simulate_cycle(ch, cell, st.BmsMemory(st.SOC_LO, 0.0, m.theta0, m.R0), 1000.0)
+    I, t = sig["cycler.I"], sig["t"]
+    early, late = (t > 5) & (t < 295), (t > 310) & (t < 900)
+    assert np.allclose(I[early], -0.5 * m.one_C) and np.allclose(I[late], -1.5 * m.one_C)
+    assert sig["plant.SOC"].max() > st.SOC_HI - 0.01 and np.all(np.diff(t) == 1.0)
+    kinds = [c[0] for c in StepUpCharger.calls]
+    assert kinds == ["plug_in", "wake", "depart", "end_cycle"]
+    assert StepUpCharger.calls[0] == ("plug_in", 1000.0, None, st.SOC_HI)
+    assert StepUpCharger.calls[1][1] == pytest.approx(1300.0)
+
+
+def test_block_starts_with_the_voltage_of_the_current_applied_now(c):
+    """A new run on a cell left under load: the block's V_t at t0 is the cell's voltage at
+    the current applied at t0 (the overpotentials follow the current at once), not the
+    loaded voltage of the last run, which an estimator would read as a current step's
+    jump; the state does not change."""
+    cell = PybammAgingCell(0.5, T25)
+    I = 2.0 * c.Q_window_Ah
+    cell.hold(I, T25, 120)
+    V_loaded, soc = cell.V_t, cell.soc
+    out = PybammCellBlock("p", cell).start(0.0, [0.0, T25])
+    assert out[2] == pytest.approx(soc, abs=1e-12)
+    jump = out[0] - V_loaded  # the instantaneous part of the overpotential, ~ I R0
+    assert 0.5 * I * 0.0190 < jump < 1.2 * I * 0.0190  # R0 of the cell file: 1 s after a step, 25 C
+    sim = PybammAgingCell(0.5, T25)
+    sim.hold(I, T25, 120)
+    sim.hold(0.0, T25, 1, 1e-3)  # the current switched off for 1 ms
+    assert out[0] == pytest.approx(sim.V_t, abs=2e-3)

@@ -20,8 +20,14 @@ What is taken how
   5.5 mV). The set's graphite OCP (a cubic interpolant of measured data) wiggles: its
   OCV falls by up to 1 mV in places (SOC 0.70, 0.89, 0.90); the estimator needs a
   strictly increasing table, so the table is the least-squares monotone fit (pool
-  adjacent violators) with 0.01 mV steps where it is flat, and the file's
-  ``ocv_error_mV`` is its largest deviation from the OCP curve.
+  adjacent violators) with 0.01 mV steps where it is flat.
+* ocv_error_mV (the estimator's bound on its model's rest-voltage error; the rule of
+  ``cosim identify``): the one-RC model's RMS residual on the 1C pulse (the SPM's
+  particle-diffusion polarisation that one RC pair does not describe reads as an OCV
+  bias) and the table's own error (the monotone fit's largest deviation), in quadrature.
+  Without it (0.57 mV, the table alone) the estimator reads that polarisation as SOC and
+  capacity errors: measured, its capacity estimate ran to its clamp (2x) within two
+  study cycles.
   dOCV/dT: the set's entropic coefficients (zero in OKane2022).
 * capacity: the window's charge, Q_n (x_100 - x_0).
 * R0: (V(1 s) - V(0)) / I for a 1C charge step from rest at SOC 0.5, 25 degC (the
@@ -166,9 +172,10 @@ def derive(out: Path = CELL_FILE) -> Path:
     soc = np.round(np.linspace(0.0, 1.0, 401), 10)
     ocv_exact, mu = ocv_table(soc)
     ocv = monotone_fit(ocv_exact)
-    ocv_error_mV = float(np.max(np.abs(ocv - ocv_exact))) * 1e3
+    table_error_mV = float(np.max(np.abs(ocv - ocv_exact))) * 1e3
     R0 = measure_R0()
     tau, C1, rc_res = fit_rc(R0, lambda s: np.interp(s, soc, ocv))
+    ocv_error_mV = float(np.hypot(rc_res * 1e3, table_error_mV))
     mcp, hA = fit_thermal()
     area = float(c.published["Cell cooling surface area [m2]"])
     cap_C = c.Q_window_Ah * 3600.0
@@ -209,9 +216,11 @@ T_safe_max_K = {T_SAFE_MAX_K}
 [tables]
 # OCV = U_p(y) - U_n(x) of the OKane2022 electrodes at the window's stoichiometries
 # (x0 = {c.x0:.6f}, x100 = {c.x100:.6f}, y0 = {c.y0:.6f}, y100 = {c.y100:.6f});
-# (monotone fit, largest deviation {ocv_error_mV:.3f} mV: ocv_error_mV); dOCV/dT: the
-# set's entropic coefficients
-ocv_error_mV = {max(ocv_error_mV, 0.01):.3f}
+# (monotone fit, largest deviation {table_error_mV:.3f} mV); dOCV/dT: the set's entropic
+# coefficients.
+# ocv_error_mV: the one-RC model's residual on the 1C pulse ({rc_res * 1e3:.3f} mV RMS) and the
+# table's error ({table_error_mV:.3f} mV), in quadrature (as cosim identify writes it)
+ocv_error_mV = {ocv_error_mV:.4f}
 soc = {_arr(soc, '%.4f')}
 ocv_V = {_arr(ocv, '%.6f')}
 dOCV_dT_mV_per_K = {_arr(mu * 1e3, '%.5f')}

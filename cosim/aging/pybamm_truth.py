@@ -388,6 +388,12 @@ class PybammAgingCell:
         """Put the cell into a state computed by :meth:`hold` (speculative stepping)."""
         self.x, self.y, self.t_s = x, y, t_s
 
+    def refresh(self, I_A: float, T_amb_K: float) -> np.ndarray:
+        """Re-evaluate the outputs of the present state with the current ``I_A`` applied
+        now (the state does not change): the voltage at the instant the current steps."""
+        self.y = np.asarray(self.c.outputs(self.x, self._inputs(I_A, T_amb_K))).ravel()
+        return self.y
+
     def _full(self) -> np.ndarray:
         return np.asarray(self.c.outputs_full(self.x, self._p)).ravel()
 
@@ -505,6 +511,13 @@ class PybammCellBlock(Block):
 
     def start(self, t0, u):
         self._reset_spec()
+        # the terminal voltage depends on the current at the same instant (the overpotentials
+        # of the SPM): the outputs at t0 are those of the cell's state with the current
+        # applied now (0 where the master does not know it yet), not with the current of a
+        # previous run, which a charger's estimator would read as a jump it did not cause
+        I0 = float(u[0]) if u is not None and len(u) and math.isfinite(u[0]) else 0.0
+        T_inf = float(u[1]) if u is not None and len(u) > 1 and math.isfinite(u[1]) else self.cell.T_K
+        self.cell.refresh(I0, T_inf)
         return self._out(self.cell.y)
 
     def step(self, t: float, dt: float, u: Sequence[float]):

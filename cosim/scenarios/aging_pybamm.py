@@ -10,7 +10,9 @@ parameters) and drives the cell for ``CYCLES`` fast-charge cycles, continuously:
     charge SOC 0.1 -> 0.8 with the charger under test (the test bench ends the charge at
     the bench's SOC 0.8 or when the charger goes idle), then the drive-cycle discharge
     of :mod:`cosim.scenarios.cycling` (scaled to this cell's 1C) back to SOC 0.1, at once
-    again; ambient and coolant at 25 degC, free convection (the parameter set's h).
+    again; free convection (the parameter set's h = 10 W/(m2 K)), ambient and coolant at
+    25 degC (the main condition) and at 10 degC (:data:`CONDITIONS`: plating grows as the
+    cell gets colder, blast-lite's calendar fade shrinks).
 
 The chargers (:data:`PROTOCOLS`, data: add one with one line): CC-CV 0.5C / 1C / 2C
 (``ChargeController(mode1="cccv")``), the paper's LQ (``mode1="lq"``, the default 1.45C
@@ -30,14 +32,18 @@ chemistries and mechanisms (blast-lite: empirical calendar + cycling laws of an 
 cell; PyBaMM: SEI growth and plating of an NMC811 cell), so only the rankings and the
 direction of the effects compare, not the numbers.
 
-Sweep: one run per protocol (:func:`protocol_run`, :mod:`cosim.sweep`; local processes,
+Sweep: one run per protocol and condition (:func:`protocol_run`, :mod:`cosim.sweep`; local processes,
 or a Dask scheduler given by ``$COSIM_DASK_SCHEDULER``); each finished run is persisted
 at once by the sweep, and inside a run a checkpoint after every cycle (cell state, BMS
 memory, blast-lite state, the rows so far) lets a rerun resume where a crash stopped it.
 
-Outputs (``results/aging-pybamm/``): ``summary.json``, ``report.md``, ``cycles_<protocol>.csv``
-(one row per cycle), ``ranking.csv``, figures (capacity vs cycle, plating vs SEI, the
-charge currents). Units SI inside (A, V, K, s); charges in Ah where named so.
+Outputs (``results/aging-pybamm/``): ``summary.json`` (the main condition's results per
+protocol and ``ranking`` at the top, every condition under ``conditions``, the truths'
+agreement under ``agreement``), ``report.md``, ``cycles_<protocol>[_<condition>].csv``
+(one row per cycle), ``ranking.csv``, figures (capacity vs cycle under both truths,
+plating vs SEI, the charge profiles); ``sweep/`` holds the sweep's run records (not
+committed: a rerun into the folder reuses them). Units SI inside (A, V, K, s); charges
+in Ah where named so.
 """
 from __future__ import annotations
 
@@ -70,8 +76,9 @@ CELL_FILE_NAME = "okane2022_lgm50_5ah.toml"
 PROFILE_EVERY_S = 5
 
 #: the chargers under test: key -> label (legends) and how to build it. "mode1"/"c_rate":
-#: a ChargeController stack; "session": "module:Class" of a session charger built as
-#: Class(model) (interface of cosim.control.session on branch health).
+#: a ChargeController stack; "session": a session charger class (or "module:Class") built
+#: as Class(model) with make_stack(seed), plug_in(t, session, ctrl), wake(t, ctrl),
+#: depart(t, ctrl), end_cycle(t_s, I_A, T_K, soc0) (cosim.control.session, branch health).
 PROTOCOLS: dict[str, dict] = {
     "cccv_0.5C": {"label": "CC-CV 0.5C", "mode1": "cccv", "c_rate": 0.5},
     "cccv_1C": {"label": "CC-CV 1C", "mode1": "cccv", "c_rate": 1.0},
@@ -82,11 +89,14 @@ PROTOCOLS: dict[str, dict] = {
 COLORS = {"cccv_0.5C": "tab:blue", "cccv_1C": "tab:green", "cccv_2C": "tab:red", "lq": "black",
           "health_aware": "tab:purple"}
 
+#: blast-lite's capacity-loss parts (TrueAging.components) reported per protocol
+BLAST_PARTS = {"calendar": "qLoss_LLI_t", "cycling": "qLoss_LLI_EFC", "break_in": "qLoss_BreakIn_EFC"}
+
 ROW_HEADER = ["cycle", "t_start_h", "charge_s", "charge_time_soc_lo_hi_s", "cycle_s", "soc_start",
               "soc_charged", "charge_Ah", "discharge_Ah", "T_max_K", "T_mean_K", "V_max_V",
               "I_charge_max_A", "capacity_Ah", "Q_SEI_Ah", "Q_plating_Ah", "Q_dead_Ah", "LLI_Ah",
-              "plated_peak_Ah", "blast_q", "blast_r", "mode2_ticks", "soc_hat_end", "theta_hat",
-              "R_hat"]
+              "plated_peak_Ah", "blast_q", "blast_r", "mode2_ticks", "soc_end", "soc_hat_end",
+              "theta_hat", "R_hat"]
 
 
 def cell_file() -> Path:
@@ -96,20 +106,20 @@ def cell_file() -> Path:
 
 
 @functools.cache
-def controller_model():
-    """The chargers' model of the cell: the cell file, coolant at the study's ambient."""
+def controller_model(ambient_K: float = AMBIENT_K):
+    """The chargers' model of the cell: the cell file, coolant at the study's ambient [K]."""
     from ..cell import load_cell
     from ..control.cellmodel import CellModel
 
-    return CellModel(dataclasses.replace(load_cell(cell_file()), T_ambient_K=AMBIENT_K))
+    return CellModel(dataclasses.replace(load_cell(cell_file()), T_ambient_K=float(ambient_K)))
 
 
 @functools.cache
-def _lq_table():
-    # one table per process (about 1 s): LQ with the default weights for this cell
+def _lq_table(ambient_K: float = AMBIENT_K):
+    # one table per process and ambient (about 1 s): LQ with the default weights for this cell
     from ..control import GainTable, LQDesign
 
-    return GainTable(LQDesign(controller_model(), AgingCoefficients()))
+    return GainTable(LQDesign(controller_model(ambient_K), AgingCoefficients()))
 
 
 # ---- BMS memory and session plumbing -------------------------------------------------------
@@ -125,7 +135,8 @@ class BmsMemory:
     sigma_theta_rel: float = 0.05
 
     def estimator_kwargs(self) -> dict:
-        return {"soc0": self.soc, "v_c0": self.v_c, "theta0": self.theta, "R0": self.R}
+        return {"soc0": self.soc, "v_c0": self.v_c, "theta0": self.theta, "R0": self.R,
+                "sigma_soc0": self.sigma_soc, "sigma_theta0_rel": self.sigma_theta_rel}
 
 
 @dataclasses.dataclass(frozen=True)
@@ -145,6 +156,15 @@ class ContinuousSession:
     next_drive_s: float = 0.0
 
 
+def drive_duration_s() -> float:
+    """Expected length of the drive discharge SOC_HI -> SOC_LO at the pattern's mean current
+    (for session chargers that plan over the next drive) [s]."""
+    from ..aging.profiles import DYNAMIC_PATTERN
+
+    mean_C = sum(c * d for c, d in DYNAMIC_PATTERN) / sum(d for _, d in DYNAMIC_PATTERN)
+    return (SOC_HI - SOC_LO) * 3600.0 / mean_C
+
+
 def _constant(value: float):
     def f(t: float) -> float:
         return value
@@ -160,13 +180,15 @@ def _load(path: str):
 class _Charger:
     """Builds each cycle's charger for a protocol (a stack, or a session charger's stack)."""
 
-    def __init__(self, key: str):
+    def __init__(self, key: str, ambient_K: float = AMBIENT_K):
         if key not in PROTOCOLS:
             raise ValueError(f"unknown protocol {key!r}; known: {', '.join(PROTOCOLS)}")
         self.key = key
         self.spec = PROTOCOLS[key]
-        self.model = controller_model()
-        self.session = _load(self.spec["session"])(self.model) if "session" in self.spec else None
+        self.ambient_K = float(ambient_K)
+        self.model = controller_model(self.ambient_K)
+        cls = self.spec.get("session")
+        self.session = (_load(cls) if isinstance(cls, str) else cls)(self.model) if cls is not None else None
 
     def stack(self, bms: BmsMemory):
         from ..control import ChargeController
@@ -176,7 +198,7 @@ class _Charger:
         s = self.spec
         lq = s["mode1"] == "lq"
         return ChargeController("charger", model=self.model, mode1=s["mode1"], c_rate=s.get("c_rate", 1.0),
-                                soc_r=SOC_HI, dod=SOC_HI - SOC_LO, table=_lq_table() if lq else None,
+                                soc_r=SOC_HI, dod=SOC_HI - SOC_LO, table=_lq_table(self.ambient_K) if lq else None,
                                 estimator=bms.estimator_kwargs(),
                                 lq={"theta_reslice": 1e9} if lq else None)
 
@@ -208,25 +230,31 @@ def simulate_cycle(charger: _Charger, cell, bms: BmsMemory, t0_s: float, *, look
     session = charger.session
     t_wake = None
     if session is not None:
-        T_cell = cell.T_K
         t_wake = session.plug_in(t0_s, ContinuousSession(
             t_plug_s=t0_s, t_depart_s=None, soc_target=SOC_HI, power_limit_W=math.inf,
-            coolant_min_K=AMBIENT_K, ambient_K=_constant(AMBIENT_K), T_cell_K=T_cell), ctrl)
-    if t_wake is None:
-        r = system.run(CYCLE_MAX_S)
-    else:  # a session charger that starts later: run to each wake-up time it asks for
-        while t_wake is not None and t_wake - t0_s < CYCLE_MAX_S:
-            r = system.run(max(1.0, math.ceil(t_wake - t0_s)), finish=False)
-            if r.stop is not None:
+            coolant_min_K=charger.ambient_K, ambient_K=_constant(charger.ambient_K), T_cell_K=cell.T_K,
+            next_drive_s=drive_duration_s()), ctrl)
+    parts = []
+    try:
+        # a session charger is woken at the times it asks for (re-planning while charging)
+        while t_wake is not None:
+            t_next = max(math.ceil(t_wake - t0_s), float(parts[-1].time[-1]) + 1.0 if parts else 1.0)
+            if t_next >= CYCLE_MAX_S:
                 break
-            t_wake = session.wake(t0_s + r.time[-1], ctrl)
-        if r.stop is None:
-            r = system.run(CYCLE_MAX_S)
+            parts.append(system.run(t_next, finish=False))
+            if parts[-1].stop is not None:
+                break
+            t_wake = session.wake(t0_s + float(parts[-1].time[-1]), ctrl)
+        if not parts or parts[-1].stop is None:
+            parts.append(system.run(CYCLE_MAX_S, finish=False))
+    finally:
+        system.close()
+    r = parts[-1]
     if r.stop is None:
         raise RuntimeError(f"{charger.key}: the cycle did not end within {CYCLE_MAX_S:.0f} s "
                            f"(SOC {r.final('plant.SOC'):.3f})")
-    out = {k: np.asarray(r[k], dtype=float) for k in r.names}
-    out["t"] = np.asarray(r.time, dtype=float)
+    out = {k: np.concatenate([np.asarray(q[k], dtype=float) for q in parts]) for k in r.names}
+    out["t"] = np.concatenate([np.asarray(q.time, dtype=float) for q in parts])
     out["estimates"] = tuple(float(v) for v in ctrl.estimates)
     if session is not None:
         phase = out["cycler.phase"]
@@ -252,7 +280,7 @@ def cycle_row(k: int, t0_s: float, sig: dict, cell, blast, q_plating0: float) ->
             float(T.max()), float(np.mean(T)), float(sig["plant.V_t"][charging].max()) if charging.any() else math.nan,
             float(-np.min(I)), v["capacity_Ah"], v["Q_SEI_Ah"], v["Q_plating_Ah"], v["Q_dead_Ah"], v["LLI_Ah"],
             float(sig["plant.Q_plating_Ah"].max() - q_plating0), blast.q, blast.r,
-            int(np.sum(sig["charger.mode"] == 2.0)), est[0], est[2], est[3]]
+            int(np.sum(sig["charger.mode"] == 2.0)), float(soc[-1]), est[0], est[2], est[3]]
 
 
 # ---- checkpoints ---------------------------------------------------------------------------------
@@ -281,17 +309,35 @@ def _atomic_pickle(path: Path, obj) -> None:
 
 
 # ---- one protocol: the sweep's run function --------------------------------------------------------
-RUN_DEFAULTS = {"protocol": "cccv_1C", "cycles": CYCLES, "keep_profiles": "", "checkpoint_dir": "",
-                "lookahead": 64}
+RUN_DEFAULTS = {"protocol": "cccv_1C", "cycles": CYCLES, "ambient_K": AMBIENT_K, "keep_profiles": "",
+                "checkpoint_dir": "", "lookahead": 64, "fingerprint": ""}
+
+#: bump when a change of this module changes results (part of the fingerprint)
+STUDY_VERSION = 2
+
+
+def fingerprint() -> str:
+    """What a finished run's result depends on besides its parameters (the cell file, the
+    PyBaMM model and version, the protocol's definition, the cycle): a sweep rerun with a
+    different fingerprint runs again instead of reusing the old record."""
+    import hashlib
+
+    from ..aging.pybamm_truth import DEFAULT_SPEC, _pybamm
+
+    text = repr((STUDY_VERSION, SOC_LO, SOC_HI, repr(PROTOCOLS), DEFAULT_SPEC, _pybamm().__version__,
+                 cell_file().read_text()))
+    return hashlib.sha256(text.encode()).hexdigest()[:16]
 
 
 def protocol_run(params: dict, ctx=None) -> dict:
     """``cycles`` cycles of one protocol on a fresh PyBaMM cell (a sweep run function).
 
-    Parameters: ``protocol`` (a key of :data:`PROTOCOLS`), ``cycles``, ``keep_profiles``
+    Parameters: ``protocol`` (a key of :data:`PROTOCOLS`), ``cycles``, ``ambient_K``
+    (ambient and coolant [K]), ``keep_profiles``
     (comma-separated cycle numbers whose charge profiles are returned), ``checkpoint_dir``
     (a folder for the per-cycle checkpoint; "" none), ``lookahead`` (the plant block's
-    constant-input lookahead, 1 = plain 1 s steps).
+    constant-input lookahead, 1 = plain 1 s steps), ``fingerprint`` (:func:`fingerprint`,
+    recorded only).
 
     Returns scalars (final capacity loss, lithium lost to SEI / plating, mean charge
     time, blast-lite fade, wall time) and, as JSON strings, ``rows_json`` (one row per
@@ -309,12 +355,13 @@ def protocol_run(params: dict, ctx=None) -> dict:
         raise ValueError(f"protocol_run: cycles must be >= 1, got {n_cycles}")
     keep = {int(s) for s in str(p["keep_profiles"]).split(",") if s.strip()}
     wall0 = time.perf_counter()
-    charger = _Charger(key)
+    ambient = float(p["ambient_K"])
+    charger = _Charger(key, ambient)
     m = charger.model
-    ckpt = Path(p["checkpoint_dir"]) / f"{key}.pkl" if p["checkpoint_dir"] else None
-    settings = {"protocol": key, "soc": (SOC_LO, SOC_HI), "ambient_K": AMBIENT_K, "lookahead": int(p["lookahead"]),
-                "spec": PROTOCOLS[key], "cell_file": cell_file().read_text()}
-    cell = PybammAgingCell(SOC_LO, AMBIENT_K)
+    ckpt = Path(p["checkpoint_dir"]) / f"{key}_{ambient:.2f}K.pkl" if p["checkpoint_dir"] else None
+    settings = {"protocol": key, "ambient_K": ambient, "lookahead": int(p["lookahead"]),
+                "fingerprint": fingerprint()}
+    cell = PybammAgingCell(SOC_LO, ambient)
     state = None
     if ckpt is not None and ckpt.is_file():
         with open(ckpt, "rb") as fh:
@@ -343,7 +390,11 @@ def protocol_run(params: dict, ctx=None) -> dict:
                                 (("t_s", "t"), ("I_A", "cycler.I"), ("soc", "plant.SOC"),
                                  ("T_K", "plant.T"), ("V_t", "plant.V_t"))}
         est = sig["estimates"]
-        bms = BmsMemory(soc=est[0], v_c=est[1], theta=est[2], R=est[3])
+        # the BMS carries SOC and V_c from cycle to cycle; theta and R it re-seeds from its
+        # estimator once a month (as the year study does), so within this study (4-9 days)
+        # from the cell file. (Carried over every cycle, the estimator's capacity on this
+        # cell ran to its 2x clamp within two cycles: the report's BMS section.)
+        bms = BmsMemory(soc=est[0], v_c=est[1], theta=m.theta0, R=m.R0)
         t_s += float(sig["t"][-1])
         if ckpt is not None:
             ckpt.parent.mkdir(parents=True, exist_ok=True)
@@ -377,7 +428,11 @@ def protocol_run(params: dict, ctx=None) -> dict:
         "T_max_K": float(np.max(col["T_max_K"])),
         "V_max_V": float(np.nanmax(col["V_max_V"])),
         "mode2_ticks": int(np.sum(col["mode2_ticks"])),
+        "soc_hat_error_end_max": float(np.max(np.abs(col["soc_hat_end"] - col["soc_end"]))),
+        "capacity_hat_end_Ah_min": float(np.min(1.0 / col["theta_hat"])) / 3600.0,
+        "capacity_hat_end_Ah_max": float(np.max(1.0 / col["theta_hat"])) / 3600.0,
         "blast_fade_pct": 100.0 * (1.0 - blast.q),
+        **{f"blast_{name}_pct": 100.0 * blast.components[part] for name, part in BLAST_PARTS.items()},
         "blast_resistance_rise_pct": 100.0 * (blast.r - 1.0),
         "pybamm_steps": int(cell.n_steps),
         "wall_s": wall_before + time.perf_counter() - wall0,
@@ -390,54 +445,74 @@ protocol_run.parameters = frozenset(RUN_DEFAULTS)
 
 
 # ---- the study ----------------------------------------------------------------------------------
+#: the ambient conditions of the study: name -> ambient and coolant [K]; the first is the main one
+CONDITIONS = {"25C": AMBIENT_K, "10C": 283.15}
+
+
 def run(out: Path, quick: bool = False, cycles: int | None = None, protocols=None,
-        workers: int | None = None, executor=None) -> dict:
-    """Run the study into ``out`` (see the module docstring); ``quick``: a few cycles."""
+        workers: int | None = None, executor=None, conditions: dict | None = None) -> dict:
+    """Run the study into ``out`` (module docstring): every protocol at every condition;
+    ``quick``: a few cycles. A rerun into the same folder reuses the finished runs of the
+    same settings (the sweep's records)."""
     from ..sweep import Sweep
 
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     n = cycles if cycles is not None else (QUICK_CYCLES if quick else CYCLES)
     keys = list(protocols or PROTOCOLS)
+    conds = dict(conditions or CONDITIONS)
     keep = ",".join(str(k) for k in sorted({1, max(1, n // 2), n}))
-    sweep = Sweep(protocol_run, {"protocol": keys, "cycles": n, "keep_profiles": keep,
+    sweep = Sweep(protocol_run, {"protocol": keys, "ambient_K": [float(v) for v in conds.values()],
+                                 "cycles": n, "keep_profiles": keep, "fingerprint": fingerprint(),
                                  "checkpoint_dir": str(out / "sweep" / "checkpoints")},
                   name="aging-pybamm", fmus={})
     if executor is None:
         executor = os.environ.get("COSIM_DASK_SCHEDULER") or None
     if executor is None and workers is None:
-        workers = min(len(keys), os.cpu_count() or 1)
+        workers = min(len(sweep), os.cpu_count() or 1)
     t0 = time.perf_counter()
     res = sweep.run(out / "sweep", executor, workers=workers, plots=False, progress=False)
     wall = time.perf_counter() - t0
     if res.failed:
-        errs = "; ".join(f"{r['params']['protocol']}: {r['error']}" for r in res.failed)
+        errs = "; ".join(f"{r['params']['protocol']} at {r['params']['ambient_K']} K: {r['error']}"
+                         for r in res.failed)
         raise RuntimeError(f"aging-pybamm: {len(res.failed)} run(s) failed ({errs}); the finished runs "
                            f"are kept in {out / 'sweep' / 'runs'}")
-    by_key = {r["params"]["protocol"]: r for r in res.ok}
-    results = {k: by_key[k]["result"] for k in keys}
-    rows = {k: np.asarray(json.loads(results[k]["rows_json"]), dtype=float) for k in keys}
-    profiles = {k: json.loads(results[k]["profiles_json"]) for k in keys}
-    for k in keys:
-        write_table(out / f"cycles_{k}.csv", ROW_HEADER, rows[k].tolist())
-    summary = {k: {kk: vv for kk, vv in results[k].items() if not kk.endswith("_json")} for k in keys}
-    for k in keys:
-        summary[k]["run_wall_s"] = by_key[k]["wall_time_s"]
-    ranking = rank(summary, keys)
-    summary["ranking"] = ranking
+    recs = {(r["params"]["protocol"], float(r["params"]["ambient_K"])): r for r in res.ok}
+    summary: dict = {"conditions": {}}
+    rows, profiles, rank_rows = {}, {}, []
+    for ci, (cname, T_amb) in enumerate(conds.items()):
+        cond: dict = {"ambient_K": float(T_amb)}
+        suffix = "" if ci == 0 else f"_{cname}"
+        for k in keys:
+            rec = recs[(k, float(T_amb))]
+            result = rec["result"]
+            rows[cname, k] = np.asarray(json.loads(result["rows_json"]), dtype=float)
+            profiles[cname, k] = json.loads(result["profiles_json"])
+            write_table(out / f"cycles_{k}{suffix}.csv", ROW_HEADER, rows[cname, k].tolist())
+            cond[k] = {kk: vv for kk, vv in result.items() if not kk.endswith("_json")}
+            cond[k]["run_wall_s"] = rec["wall_time_s"]
+        cond["ranking"] = rank(cond, keys)
+        rank_rows += [[cname] + [r[h] for h in RANK_HEADER] for r in cond["ranking"]["table"]]
+        summary["conditions"][cname] = cond
+    main = next(iter(conds))
+    summary.update({k: summary["conditions"][main][k] for k in keys})
+    summary["ranking"] = summary["conditions"][main]["ranking"]
+    summary["agreement"] = {c: {x: v["ranking"][x] for x in ("pairs_agreeing", "pairs_total", "kendall_tau")}
+                            for c, v in summary["conditions"].items()}
     summary["settings"] = {
-        "cycles": n, "soc_lo": SOC_LO, "soc_hi": SOC_HI, "ambient_K": AMBIENT_K,
+        "cycles": n, "soc_lo": SOC_LO, "soc_hi": SOC_HI, "conditions_K": conds, "main_condition": main,
         "cell_file": f"cosim/data/{CELL_FILE_NAME}",
         "truth": "PyBaMM SPM, OKane2022 (LG M50), SEI solvent-diffusion limited, plating partially "
-                 "reversible, lumped thermal",
+                 "reversible, lumped thermal (the set's free convection, h = 10 W/(m2 K))",
         "second_truth": "blast-lite Lfp_Gr_SonyMurata3Ah_Battery (break-in kept), same SOC/T histories",
         "executor": res.executor, "workers": workers,
     }
     summary["aging_pybamm_study_s"] = wall
-    write_table(out / "ranking.csv", RANK_HEADER, [[r[h] for h in RANK_HEADER] for r in ranking["table"]])
-    _figures(out, keys, rows, profiles)
+    write_table(out / "ranking.csv", ["condition"] + RANK_HEADER, rank_rows)
+    _figures(out, keys, conds, rows, profiles)
     write_summary(out, summary)
-    _report(out, summary, keys)
+    _report(out, summary, keys, list(conds))
     # the checkpoints only serve a rerun after a crash; the run records stay
     shutil.rmtree(out / "sweep" / "checkpoints", ignore_errors=True)
     return summary
@@ -455,15 +530,15 @@ def _ranks(values: list[float]) -> list[int]:
     return r.tolist()
 
 
-def rank(summary: dict, keys: list[str]) -> dict:
+def rank(results: dict, keys: list[str]) -> dict:
     """Rank the chargers by capacity loss under each truth (1 = least loss) and compare the
     two rankings: per charger, and per pair (which of two chargers ages the cell less)."""
-    loss = [summary[k]["capacity_loss_pct"] for k in keys]
-    fade = [summary[k]["blast_fade_pct"] for k in keys]
+    loss = [results[k]["capacity_loss_pct"] for k in keys]
+    fade = [results[k]["blast_fade_pct"] for k in keys]
     rp, rb = _ranks(loss), _ranks(fade)
     table = []
     for i, k in enumerate(keys):
-        s = summary[k]
+        s = results[k]
         row = {h: s[h] for h in RANK_HEADER[1:-4]}
         table.append({"protocol": k, **row, "rank_pybamm": rp[i], "blast_fade_pct": s["blast_fade_pct"],
                       "rank_blast": rb[i], "agree": rp[i] == rb[i]})
@@ -488,58 +563,65 @@ def _label(k: str) -> str:
     return PROTOCOLS.get(k, {}).get("label", k)
 
 
-def _figures(out: Path, keys, rows: dict, profiles: dict) -> None:
+def _cond_title(cname: str, T_K: float) -> str:
+    return f"{cname}: {T_K - 273.15:.0f} degC ambient"
+
+
+def _figures(out: Path, keys, conds: dict, rows: dict, profiles: dict) -> None:
     ix = {h: i for i, h in enumerate(ROW_HEADER)}
-    fig, ax = plots.panels(2, title="PyBaMM truth: capacity over the cycles (blast-lite on the same histories)")
-    for k in keys:
-        r = rows[k]
-        kw = {"color": COLORS.get(k), "label": _label(k)}
-        cyc = np.r_[0, r[:, ix["cycle"]]]
-        cap = np.r_[_capacity0(), r[:, ix["capacity_Ah"]]]
-        ax[0].plot(cyc, 100.0 * (1.0 - cap / cap[0]), **kw)
-        ax[1].plot(cyc, 100.0 * (1.0 - np.r_[1.0, r[:, ix["blast_q"]]]), **kw)
-    ax[0].set_ylabel("capacity loss,\nPyBaMM [%]")
-    ax[0].legend(fontsize=8)
-    ax[1].set_ylabel("capacity fade,\nblast-lite [%]")
-    ax[1].set_xlabel("cycle (charge SOC 0.1 -> 0.8 + drive discharge)")
+    cap0 = _capacity0()
+    nc = len(conds)
+    fig, ax = plots.plt.subplots(2, nc, figsize=(5.2 * nc, 6.4), squeeze=False, sharex=True)
+    fig.suptitle("Capacity over the cycles: PyBaMM truth, and blast-lite on the same SOC/T histories")
+    for j, cname in enumerate(conds):
+        for k in keys:
+            r = rows[cname, k]
+            kw = {"color": COLORS.get(k), "label": _label(k)}
+            cyc = np.r_[0, r[:, ix["cycle"]]]
+            ax[0, j].plot(cyc, 100.0 * (1.0 - np.r_[cap0, r[:, ix["capacity_Ah"]]] / cap0), **kw)
+            ax[1, j].plot(cyc, 100.0 * (1.0 - np.r_[1.0, r[:, ix["blast_q"]]]), **kw)
+        ax[0, j].set_title(_cond_title(cname, conds[cname]))
+        ax[1, j].set_xlabel("cycle (charge SOC 0.1 -> 0.8, drive discharge)")
+    ax[0, 0].set_ylabel("capacity loss, PyBaMM [%]")
+    ax[1, 0].set_ylabel("capacity fade, blast-lite [%]")
+    ax[0, 0].legend(fontsize=8)
     plots.save(fig, out / "capacity_vs_cycle.png")
 
-    fig, ax = plots.plt.subplots(1, 2, figsize=(10.0, 4.2))
-    for k in keys:
-        r = rows[k]
-        kw = {"color": COLORS.get(k), "label": _label(k)}
-        ax[0].plot(r[:, ix["Q_SEI_Ah"]] * 1e3, r[:, ix["Q_plating_Ah"]] * 1e3, marker=".", ms=3, **kw)
-        ax[1].plot(r[:, ix["cycle"]], r[:, ix["Q_SEI_Ah"]] * 1e3, ls="-", **kw)
-        ax[1].plot(r[:, ix["cycle"]], r[:, ix["Q_plating_Ah"]] * 1e3, ls="--", color=kw["color"])
-    ax[0].set_xlabel("lithium lost to SEI [mAh]")
-    ax[0].set_ylabel("lithium lost to plating [mAh]")
-    ax[0].set_title("plating vs SEI (after each cycle)")
-    ax[0].legend(fontsize=8)
-    ax[1].set_xlabel("cycle")
-    ax[1].set_ylabel("lithium lost [mAh]")
-    ax[1].set_title("SEI (solid) and plating (dashed)")
+    fig, ax = plots.plt.subplots(1, nc, figsize=(5.2 * nc, 4.4), squeeze=False, sharey=True)
+    fig.suptitle("Lithium lost to plating vs to SEI, after each cycle (PyBaMM)")
+    for j, cname in enumerate(conds):
+        for k in keys:
+            r = rows[cname, k]
+            ax[0, j].plot(r[:, ix["Q_SEI_Ah"]] * 1e3, r[:, ix["Q_plating_Ah"]] * 1e3, marker=".", ms=3,
+                          color=COLORS.get(k), label=_label(k))
+        ax[0, j].set_title(_cond_title(cname, conds[cname]))
+        ax[0, j].set_xlabel("lithium lost to SEI [mAh]")
+    ax[0, 0].set_ylabel("lithium lost to plating (dead lithium) [mAh]")
+    ax[0, 0].legend(fontsize=8)
     plots.save(fig, out / "plating_vs_sei.png")
 
-    fig, ax = plots.panels(3, title="Charge profiles (first and last cycle)", sharex=False)
     one_C = controller_model().one_C
-    for k in keys:
-        prof = profiles[k]
-        if not prof:
-            continue
-        first, last = min(prof, key=int), max(prof, key=int)
-        for c, ls in ((first, "-"), (last, ":")):
-            pr = prof[c]
-            soc = np.asarray(pr["soc"])
-            kw = {"color": COLORS.get(k), "ls": ls, "label": f"{_label(k)}, cycle {c}"}
-            ax[0].plot(soc, -np.asarray(pr["I_A"]) / one_C, **kw)
-            ax[1].plot(soc, np.asarray(pr["V_t"]), **kw)
-            ax[2].plot(soc, plots.degc(np.asarray(pr["T_K"])), **kw)
-    ax[0].set_ylabel("charge rate [C]")
-    ax[0].legend(fontsize=7, ncol=2)
-    ax[1].set_ylabel("V_t [V]")
-    ax[2].set_ylabel("T [degC]")
-    ax[2].set_xlabel("SOC [1]")
-    plots.save(fig, out / "charge_profiles.png")
+    for ci, cname in enumerate(conds):
+        fig, ax = plots.panels(3, title=f"Charge profiles, first and last cycle ({_cond_title(cname, conds[cname])})",
+                               sharex=False)
+        for k in keys:
+            prof = profiles[cname, k]
+            if not prof:
+                continue
+            first, last = min(prof, key=int), max(prof, key=int)
+            for c, ls in ((first, "-"), (last, ":")):
+                pr = prof[c]
+                soc = np.asarray(pr["soc"])
+                kw = {"color": COLORS.get(k), "ls": ls, "label": f"{_label(k)}, cycle {c}"}
+                ax[0].plot(soc, -np.asarray(pr["I_A"]) / one_C, **kw)
+                ax[1].plot(soc, np.asarray(pr["V_t"]), **kw)
+                ax[2].plot(soc, plots.degc(np.asarray(pr["T_K"])), **kw)
+        ax[0].set_ylabel("charge rate [C]")
+        ax[0].legend(fontsize=7, ncol=2)
+        ax[1].set_ylabel("V_t [V]")
+        ax[2].set_ylabel("T [degC]")
+        ax[2].set_xlabel("SOC [1]")
+        plots.save(fig, out / ("charge_profiles.png" if ci == 0 else f"charge_profiles_{cname}.png"))
 
 
 @functools.cache
@@ -550,52 +632,64 @@ def _capacity0() -> float:
     return c.capacity(c.Q_Li0_Ah)
 
 
-def _report(out: Path, summary: dict, keys) -> None:
-    rk = summary["ranking"]
-    st = summary["settings"]
+def _condition_section(cname: str, cond: dict, keys) -> str:
+    rk = cond["ranking"]
     rows, mech = [], []
     for r in rk["table"]:
         rows.append([r["label"], f"{r['capacity_loss_pct']:.4f}", r["Q_SEI_Ah"] * 1e3, r["Q_plating_Ah"] * 1e3,
                      r["LLI_Ah"] * 1e3, r["charge_time_mean_s"] / 60.0, r["T_max_K"] - 273.15, r["rank_pybamm"],
                      f"{r['blast_fade_pct']:.4f}", r["rank_blast"], "yes" if r["agree"] else "no"])
         mech.append([r["label"], 100.0 * r["Q_SEI_Ah"] / r["LLI_Ah"], 100.0 * r["Q_plating_Ah"] / r["LLI_Ah"],
-                     r["Q_dead_Ah"] * 1e3, r["plated_peak_mean_Ah"] * 1e3, r["test_time_h"],
-                     f"{r['capacity_loss_per_100h_pct']:.4f}"])
+                     r["plated_peak_mean_Ah"] * 1e3, r["test_time_h"], f"{r['capacity_loss_per_100h_pct']:.4f}"])
     table = markdown_table(["charger", "capacity loss [%]", "Li to SEI [mAh]", "Li to plating [mAh]",
                             "LLI [mAh]", "charge 0.1->0.8 [min]", "T max [C]", "rank PyBaMM",
                             "blast-lite fade [%]", "rank blast-lite", "ranks agree"], rows)
     mech_table = markdown_table(["charger", "SEI share of LLI [%]", "plating share of LLI [%]",
-                                 "dead lithium at the end [mAh]", "reversible plating per charge, peak [mAh]",
-                                 "test time [h]", "capacity loss per 100 h [%]"], mech)
+                                 "reversible plating per charge, peak [mAh]", "test time [h]",
+                                 "capacity loss per 100 h [%]"], mech)
     pair_rows = [[_label(p["a"]), _label(p["b"]), _label(p["pybamm_prefers"]), _label(p["blast_prefers"]),
-                  "agree" if p["agree"] else "DISAGREE", p["pybamm_difference_pp"], p["blast_difference_pp"]]
-                 for p in rk["pairs"]]
+                  "agree" if p["agree"] else "DISAGREE", f"{p['pybamm_difference_pp']:+.4f}",
+                  f"{p['blast_difference_pp']:+.4f}"] for p in rk["pairs"]]
     pairs = markdown_table(["charger A", "charger B", "PyBaMM: less aging", "blast-lite: less aging",
                             "", "A - B, PyBaMM [pp]", "A - B, blast-lite [pp]"], pair_rows)
-    per = []
-    for k in keys:
-        s = summary[k]
-        per.append([s["label"], s["cycles"], s["test_time_h"], s["charge_Ah_total"], s["cycle_s_mean"] / 60.0,
-                    s["V_max_V"], s["mode2_ticks"], s["pybamm_steps"], s["run_wall_s"]])
-    runs = markdown_table(["charger", "cycles", "test time [h]", "charged [Ah]", "cycle [min]", "V_t max [V]",
-                           "Mode 2 ticks", "PyBaMM steps", "run wall [s]"], per)
-    text = [
-        (f"{st['cycles']} cycles per charger: charge SOC {st['soc_lo']} -> {st['soc_hi']} with the charger "
-        f"under test, then the drive-cycle discharge back to {st['soc_lo']}, continuously, at "
-        f"{st['ambient_K'] - 273.15:.0f} C ambient. Truth: {st['truth']}. Chargers designed from "
-        f"`{st['cell_file']}`. Second truth: {st['second_truth']}."),
-        "", "Ranking by capacity loss after the last cycle (1 = least loss):", "", table, "",
-        "Mechanisms and time (continuous cycling: a slower charger spends more hours per cycle):", "",
-        mech_table, "",
-        (f"Pairs of chargers: the two truths agree on {rk['pairs_agreeing']} of {rk['pairs_total']} "
-        f"(Kendall tau {rk['kendall_tau']:.2f}). PyBaMM order: "
-        f"{', '.join(_label(k) for k in rk['order_pybamm'])}; blast-lite order: "
-        f"{', '.join(_label(k) for k in rk['order_blast'])}."), "", pairs, "",
-        "Runs:", "", runs, "",
-        (f"Study wall time {summary['aging_pybamm_study_s']:.0f} s ({st['executor']} executor, "
-        f"{st['workers']} workers)."),
-        "", "![capacity](capacity_vs_cycle.png)", "", "![plating vs SEI](plating_vs_sei.png)", "",
-        "![charge profiles](charge_profiles.png)",
-    ]
-    write_report(out, "Chargers under a physics-based aging truth (PyBaMM) and blast-lite",
-                 [("Result", "\n".join(text))])
+    per = [[cond[k]["label"], cond[k]["cycles"], cond[k]["charge_Ah_total"], cond[k]["cycle_s_mean"] / 60.0,
+            cond[k]["V_max_V"], cond[k]["mode2_ticks"], cond[k]["soc_hat_error_end_max"],
+            f"{cond[k]['capacity_hat_end_Ah_min']:.2f}-{cond[k]['capacity_hat_end_Ah_max']:.2f}",
+            cond[k]["pybamm_steps"], cond[k]["run_wall_s"]] for k in keys]
+    runs = markdown_table(["charger", "cycles", "charged [Ah]", "cycle [min]", "V_t max [V]", "Mode 2 ticks",
+                           "BMS SOC error at cycle end, max", "BMS capacity estimate at cycle end [Ah]",
+                           "PyBaMM steps", "run wall [s]"], per)
+    parts = markdown_table(["charger", "blast-lite fade [%]", "calendar [%]", "cycling [%]", "break-in [%]"],
+                           [[cond[k]["label"], f"{cond[k]['blast_fade_pct']:.4f}",
+                             *[f"{cond[k][f'blast_{n}_pct']:.4f}" for n in BLAST_PARTS]] for k in keys])
+    order = (f"PyBaMM order (least loss first): {', '.join(_label(k) for k in rk['order_pybamm'])}; "
+             f"blast-lite: {', '.join(_label(k) for k in rk['order_blast'])}. The truths agree on "
+             f"{rk['pairs_agreeing']} of {rk['pairs_total']} pairs (Kendall tau {rk['kendall_tau']:.2f}).")
+    runs_title = ("Runs (BMS: the chargers' estimator at the end of each cycle; it is seeded each cycle with "
+                  "its last SOC and V_c and the cell file's capacity and R):")
+    paragraphs = ["Ranking by capacity loss after the last cycle (1 = least loss):", table, order,
+                  "Mechanisms and time (continuous cycling: a slower charger spends more hours per cycle):",
+                  mech_table, "blast-lite's parts of the fade (on the same histories):", parts,
+                  "Pairs of chargers:", pairs, runs_title, runs]
+    return "\n\n".join(paragraphs)
+
+
+def _report(out: Path, summary: dict, keys, conds: list[str]) -> None:
+    st = summary["settings"]
+    intro = (f"{st['cycles']} cycles per charger and condition: charge SOC {st['soc_lo']} -> {st['soc_hi']} "
+             f"with the charger under test, then the drive-cycle discharge back to {st['soc_lo']}, "
+             f"continuously. Truth: {st['truth']}. Chargers designed from `{st['cell_file']}`. Second truth: "
+             f"{st['second_truth']}. Study wall time {summary['aging_pybamm_study_s']:.0f} s "
+             f"({st['executor']} executor, {st['workers']} workers).")
+    agree = markdown_table(["condition", "pairs where the truths agree", "Kendall tau"],
+                           [[c, f"{a['pairs_agreeing']} of {a['pairs_total']}", f"{a['kendall_tau']:.2f}"]
+                            for c, a in summary["agreement"].items()])
+    sections = [("Setup", intro), ("Where the two truths agree and disagree", agree)]
+    for c in conds:
+        cond = summary["conditions"][c]
+        sections.append((_cond_title(c, cond["ambient_K"]), _condition_section(c, cond, keys)))
+    figs = ["![capacity](capacity_vs_cycle.png)", "", "![plating vs SEI](plating_vs_sei.png)", "",
+            "![charge profiles](charge_profiles.png)"]
+    figs += ["", *[f"![charge profiles {c}](charge_profiles_{c}.png)" for c in conds[1:]]]
+    sections.append(("Figures", "\n".join(figs)))
+    write_report(out, "Chargers under a physics-based aging truth (PyBaMM) and blast-lite", sections)
