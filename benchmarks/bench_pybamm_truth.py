@@ -4,7 +4,8 @@ Baseline measured in the same run: ``Simulation.step(1 s, save=False)`` with PyB
 IDAKLU solver on the same model. Prints, for a 2C charge (changing current every tick:
 the worst case, like a CV taper or the LQ charger) and a constant-current stretch:
 
-* ``pybamm_simulation_step_ms``: PyBaMM's own stepping, ms per 1 s step;
+* ``pybamm_simulation_step_ms``: PyBaMM's own stepping, ms per 1 s step (its default
+  tolerances);
 * ``pybamm_truth_step_ms``: the in-process CVODES step (a restart every second);
 * ``pybamm_truth_lookahead_ms_per_s``: the master block at constant inputs (lookahead 64);
 * ``pybamm_truth_cycle_s``: one study cycle (CC-CV 1C, SOC 0.1 -> 0.8 -> 0.1, charger stack
@@ -29,9 +30,10 @@ def run(print_fn=print) -> dict:
     n = 300
     one_C = c.Q_window_Ah
 
-    # baseline: PyBaMM's Simulation.step, current changing every step
+    # baseline: PyBaMM's Simulation.step (IDAKLU at PyBaMM's default tolerances, rtol 1e-4,
+    # atol 1e-6, looser than the truth's 1e-6 / 1e-8), current changing every step
     cell = PybammAgingCell(0.5)
-    sim = cell.reference_simulation()
+    sim = cell.reference_simulation(rtol=1e-4, atol=1e-6)
     sim.step(1.0, save=False, inputs=cell.reference_inputs(-2.0 * one_C, c.T_ref))
     t0 = time.perf_counter()
     for k in range(n):
@@ -45,10 +47,10 @@ def run(print_fn=print) -> dict:
         cell.step(-2.0 * one_C * (1 - 1e-4 * k), c.T_ref)
     step = (time.perf_counter() - t0) / n * 1e3
 
-    b = PybammCellBlock("p", PybammAgingCell(0.5), lookahead=64)
+    b = PybammCellBlock("p", PybammAgingCell(0.3), lookahead=64)  # 1C charge, SOC 0.3 -> 0.72
     b.start(0.0, [0.0, c.T_ref])
     b.step(0.0, 1.0, [-one_C, c.T_ref])
-    m = 2000
+    m = 1500
     t0 = time.perf_counter()
     for k in range(m):
         b.step(float(k), 1.0, [-one_C, c.T_ref])

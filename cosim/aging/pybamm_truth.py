@@ -12,10 +12,10 @@ Model
     whose paper uses the same SEI law (solvent-diffusion limited) and partially
     reversible plating (O'Kane et al. 2020). The parameter set is used as published;
     the only changes are the model inputs (current, ambient temperature, initial state).
-    SPM, not SPMe or DFN: 46 states, and the plating overpotential of the SPM sees the
-    reaction overpotential but not the electrolyte polarisation, so it under- rather
-    than over-states plating at high rate (a property of this truth, stated in the
-    study's report).
+    SPM, not SPMe or DFN: 46 states. Its reactions are averaged over each electrode: it
+    sees neither the electrolyte polarisation nor the uneven reaction across the
+    negative electrode that concentrate plating near the separator in a DFN, so it tends
+    to under-state plating at high rate (a property of this truth).
 
 Laws (PyBaMM's, quoted so that tests can check them)
     SEI, solvent-diffusion limited (Marquis 2020, Eq. 5.91): j_SEI = -F c_sol D_sol(T)/L,
@@ -23,24 +23,36 @@ Laws (PyBaMM's, quoted so that tests can check them)
     moles"): at constant T, L(t)^2 = L0^2 + 2 V_bar c_sol D_sol t, independent of the
     potential and the current: SEI loss depends on the charger only through time and
     temperature (D_sol Arrhenius, E_a = 38 kJ/mol).
-    Plating, partially reversible (O'Kane 2020): Butler-Volmer plating/stripping on the
-    graphite surface when phi_s - phi_e (less the film drop) falls below 0 V vs Li, and
-    reversible plated lithium decays into dead lithium (k = 1e-6 1/s scaled by the
-    plated-layer thickness): high current at high SOC plates.
+    Plating, partially reversible (O'Kane 2020, 2022): Butler-Volmer plating and
+    stripping on the graphite surface (exchange current F k c_e, k = 1e-9 m/s), the
+    plating rate growing exponentially as the surface potential phi_s - phi_e (less the
+    film drop) falls towards 0 V vs Li: high current at high SOC and low temperature
+    plate. Reversible plated lithium turns into dead lithium at the rate
+    gamma_0 L_SEI,0 / L_SEI (gamma_0 = 1e-6 1/s): the longer plated lithium stays before
+    it is stripped, the more of it is lost.
 
 Integration (why not ``Simulation.step``)
     PyBaMM's discretised model is an ODE here (46 states, no algebraic equations). It is
     integrated in-process with CasADi's CVODES (BDF, rtol 1e-6, atol 1e-8 on PyBaMM's
     scaled states) on the right-hand side PyBaMM exports (``concatenated_rhs.to_casadi``),
-    with all outputs as one compiled CasADi function of the state. Measured here: a 1 s
-    step costs ~0.75 ms (``Simulation.step`` with IDAKLU: ~6 ms, mostly its Python
-    bookkeeping), and a stretch of N seconds at a constant current integrated on one
-    output grid ~0.06-0.1 ms per second (CVODES keeps its step size, no restart).
+    the outputs a tick needs as one CasADi function of the state (the rest on demand).
+    Measured here (``cosim bench --only bench_pybamm_truth``, 2 shared cores): a 1 s step
+    costs 0.75-1.8 ms, 3-5x less than ``Simulation.step`` with IDAKLU at its default
+    tolerances (6-10 ms, mostly its Python bookkeeping per call), and a stretch at
+    constant inputs integrated on one output grid 0.1-0.35 ms per second (CVODES keeps
+    its step size, no restart; the block's lookahead).
     ``tests/test_aging_pybamm.py`` checks the trajectory against ``Simulation.step`` with
     PyBaMM's own solver. The solver's voltage cut-offs are not events here: keeping the
     cell in its window is the charger's job; the plant refuses (:class:`PybammCellError`,
     naming the time) to go where the model is not defined (a surface stoichiometry
     outside (0, 1), a non-finite output).
+
+Why a master block, not an FMU
+    A pythonfmu export would run the same Python code in the same process (pythonfmu
+    embeds the interpreter) behind an FMI call layer, and would have to serialise the
+    aging state to carry it from one cycle's run to the next; the block keeps the cell
+    object across runs and costs nothing per call. An FMU of a PyBaMM cell for other
+    tools exists already (``models/foreign/pybamm_lfp``, the foreign-plants study).
 
 Observables
     SOC: the positive electrode's average lithiation on the fresh cell's window,
@@ -444,15 +456,16 @@ class PybammAgingCell:
                 "Q_discharged_Ah": float(y[_IX["Q_discharged_Ah"]])}
 
     # --- for tests and derivations ------------------------------------------------------
-    def reference_simulation(self):
+    def reference_simulation(self, rtol: float = 1e-8, atol: float = 1e-10):
         """A ``pybamm.Simulation`` of the same model, parameters and initial state, with
-        PyBaMM's own solver (IDAKLU): the independent reference of the tests. Step it with
+        PyBaMM's own solver (IDAKLU, tolerances ``rtol``/``atol``): the independent
+        reference of the tests. Step it with
         ``sim.step(dt, save=False, inputs=cell.reference_inputs(I, T_amb))``."""
         pybamm = _pybamm()
         p = self.c.parameter_values.copy()
         p.update({"Lower voltage cut-off [V]": 0.0, "Upper voltage cut-off [V]": 10.0})
         sim = pybamm.Simulation(self.c.model.new_copy(), parameter_values=p,
-                                solver=pybamm.IDAKLUSolver(rtol=1e-8, atol=1e-10))
+                                solver=pybamm.IDAKLUSolver(rtol=rtol, atol=atol))
         sim.build(inputs=self.reference_inputs(0.0, self.T0_K))
         return sim
 

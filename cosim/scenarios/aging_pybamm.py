@@ -508,7 +508,9 @@ def run(out: Path, quick: bool = False, cycles: int | None = None, protocols=Non
         "second_truth": "blast-lite Lfp_Gr_SonyMurata3Ah_Battery (break-in kept), same SOC/T histories",
         "executor": res.executor, "workers": workers,
     }
-    summary["aging_pybamm_study_s"] = wall
+    summary["aging_pybamm_study_s"] = wall  # this invocation (runs reused from the records cost nothing)
+    summary["runs_executed"], summary["runs_reused"] = res.n_executed, res.n_skipped
+    summary["runs_wall_s_total"] = float(sum(r["wall_time_s"] or 0.0 for r in res.ok))
     write_table(out / "ranking.csv", ["condition"] + RANK_HEADER, rank_rows)
     _figures(out, keys, conds, rows, profiles)
     write_summary(out, summary)
@@ -603,7 +605,7 @@ def _figures(out: Path, keys, conds: dict, rows: dict, profiles: dict) -> None:
     one_C = controller_model().one_C
     for ci, cname in enumerate(conds):
         fig, ax = plots.panels(3, title=f"Charge profiles, first and last cycle ({_cond_title(cname, conds[cname])})",
-                               sharex=False)
+                               sharex=False, width=9.5)
         for k in keys:
             prof = profiles[cname, k]
             if not prof:
@@ -617,7 +619,7 @@ def _figures(out: Path, keys, conds: dict, rows: dict, profiles: dict) -> None:
                 ax[1].plot(soc, np.asarray(pr["V_t"]), **kw)
                 ax[2].plot(soc, plots.degc(np.asarray(pr["T_K"])), **kw)
         ax[0].set_ylabel("charge rate [C]")
-        ax[0].legend(fontsize=7, ncol=2)
+        ax[0].legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0))
         ax[1].set_ylabel("V_t [V]")
         ax[2].set_ylabel("T [degC]")
         ax[2].set_xlabel("SOC [1]")
@@ -679,8 +681,11 @@ def _report(out: Path, summary: dict, keys, conds: list[str]) -> None:
     intro = (f"{st['cycles']} cycles per charger and condition: charge SOC {st['soc_lo']} -> {st['soc_hi']} "
              f"with the charger under test, then the drive-cycle discharge back to {st['soc_lo']}, "
              f"continuously. Truth: {st['truth']}. Chargers designed from `{st['cell_file']}`. Second truth: "
-             f"{st['second_truth']}. Study wall time {summary['aging_pybamm_study_s']:.0f} s "
-             f"({st['executor']} executor, {st['workers']} workers).")
+             f"{st['second_truth']}. Wall time of this invocation {summary['aging_pybamm_study_s']:.0f} s "
+             f"({summary['runs_executed']} runs executed, {summary['runs_reused']} reused from the sweep's "
+             f"records{'' if st['executor'] == 'none' else '; ' + st['executor'] + ' executor'}, "
+             f"{st['workers']} workers); the runs took "
+             f"{summary['runs_wall_s_total']:.0f} s of wall time together.")
     agree = markdown_table(["condition", "pairs where the truths agree", "Kendall tau"],
                            [[c, f"{a['pairs_agreeing']} of {a['pairs_total']}", f"{a['kendall_tau']:.2f}"]
                             for c, a in summary["agreement"].items()])
