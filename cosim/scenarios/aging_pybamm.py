@@ -511,6 +511,7 @@ def run(out: Path, quick: bool = False, cycles: int | None = None, protocols=Non
     summary["aging_pybamm_study_s"] = wall  # this invocation (runs reused from the records cost nothing)
     summary["runs_executed"], summary["runs_reused"] = res.n_executed, res.n_skipped
     summary["runs_wall_s_total"] = float(sum(r["wall_time_s"] or 0.0 for r in res.ok))
+    summary["sweep_elapsed_s"] = _elapsed(res.ok)
     write_table(out / "ranking.csv", ["condition"] + RANK_HEADER, rank_rows)
     _figures(out, keys, conds, rows, profiles)
     write_summary(out, summary)
@@ -518,6 +519,19 @@ def run(out: Path, quick: bool = False, cycles: int | None = None, protocols=Non
     # the checkpoints only serve a rerun after a crash; the run records stay
     shutil.rmtree(out / "sweep" / "checkpoints", ignore_errors=True)
     return summary
+
+
+def _elapsed(records: list[dict]) -> float:
+    """Wall time from the first run's start to the last run's finish [s], from the sweep's
+    records (``finished_at`` less ``wall_time_s``): the study's cost also when a rerun
+    reuses the records."""
+    import datetime as dt
+
+    spans = [(dt.datetime.fromisoformat(r["finished_at"]).timestamp(), float(r["wall_time_s"] or 0.0))
+             for r in records if r.get("finished_at")]
+    if not spans:
+        return math.nan
+    return max(f for f, _ in spans) - min(f - w for f, w in spans)
 
 
 RANK_HEADER = ["protocol", "label", "capacity_loss_pct", "Q_SEI_Ah", "Q_plating_Ah", "Q_dead_Ah", "LLI_Ah",
@@ -684,8 +698,8 @@ def _report(out: Path, summary: dict, keys, conds: list[str]) -> None:
              f"{st['second_truth']}. Wall time of this invocation {summary['aging_pybamm_study_s']:.0f} s "
              f"({summary['runs_executed']} runs executed, {summary['runs_reused']} reused from the sweep's "
              f"records{'' if st['executor'] == 'none' else '; ' + st['executor'] + ' executor'}, "
-             f"{st['workers']} workers); the runs took "
-             f"{summary['runs_wall_s_total']:.0f} s of wall time together.")
+             f"{st['workers']} workers); the sweep ran {summary['sweep_elapsed_s']:.0f} s from the first "
+             f"run's start to the last run's finish, the runs {summary['runs_wall_s_total']:.0f} s together.")
     agree = markdown_table(["condition", "pairs where the truths agree", "Kendall tau"],
                            [[c, f"{a['pairs_agreeing']} of {a['pairs_total']}", f"{a['kendall_tau']:.2f}"]
                             for c, a in summary["agreement"].items()])
