@@ -299,3 +299,26 @@ def test_block_shares_truth_across_runs():
         assert blk.start(0.0, (0.6, 298.15, 0.0))[0] == pytest.approx(truth.theta)
     assert truth.n_updates == 2
     assert truth.t_s == pytest.approx(2 * c.duration_s, rel=1e-12)
+
+
+def test_rainflow_shim_leaves_the_states_unchanged():
+    """blast-lite's rainflow count ("cycles") is read by no model: skipping it (compat)
+    gives the same states, bit for bit, on a dynamic 1 s cycle with regenerative pulses."""
+    import blast.models.degradation_model as dm
+    from blast.utils.rainflow import count_cycles
+
+    cyc = periodic_cycle(CyclingProtocol(soc_min=0.6, soc_max=0.98, dynamic=True, charge_c=2.0), dt=1.0)
+    assert dm.count_cycles is compat._no_rainflow_count  # the shim is active
+    states = {}
+    for label, fn in (("shim", compat._no_rainflow_count), ("rainflow", count_cycles)):
+        mp = pytest.MonkeyPatch()
+        mp.setattr(dm, "count_cycles", fn)
+        try:
+            a = TrueAging()
+            for _ in range(3):
+                a.update(cyc.t, cyc.soc, cyc.T)
+            states[label] = dict(a.components, q=a.q, r=a.r, efc=a.efc)
+        finally:
+            mp.undo()
+    assert states["shim"] == states["rainflow"]
+    assert sum(n for _, n in count_cycles(cyc.soc)) > 1  # the count it skips is not trivial

@@ -109,10 +109,34 @@ def patch_blast_stats() -> None:
     mod.stats = FAST_STATS
 
 
+def _no_rainflow_count(series) -> list:
+    """Stand-in for blast-lite's ``count_cycles`` in ``_extract_stressors``: no cycles.
+
+    ``_extract_stressors`` returns a rainflow count as the stressor ``"cycles"``, which
+    no blast-lite model reads (``update_battery_state`` stores only the stressors its
+    model declares, and none declares ``"cycles"``; its rates use DOD, mean SOC, C-rate,
+    EFC, T, Ua). The count is a pure-Python loop over the SOC reversals, ~40 % of an
+    update on a 1 s cycle of the year study; the states are the same bit for bit without
+    it (asserted in ``tests/test_aging_truth.py``).
+    """
+    return []
+
+
+def patch_blast_rainflow() -> None:
+    """Skip blast-lite's unused rainflow count (see :func:`_no_rainflow_count`); idempotent."""
+    mod = importlib.import_module("blast.models.degradation_model")
+    if mod.count_cycles is _no_rainflow_count:
+        return
+    if getattr(mod.count_cycles, "__module__", "") != "blast.utils.rainflow":
+        raise RuntimeError(f"blast's count_cycles is {mod.count_cycles!r}: blast-lite changed, check the shim")
+    mod.count_cycles = _no_rainflow_count
+
+
 def blast_lfp_class():
     """blast-lite's ``Lfp_Gr_SonyMurata3Ah_Battery`` class, with the shims applied."""
     patch_blast_numpy()
     patch_blast_stats()
+    patch_blast_rainflow()
     from blast.models.lfp_gr_SonyMurata3Ah_2018 import Lfp_Gr_SonyMurata3Ah_Battery
 
     return Lfp_Gr_SonyMurata3Ah_Battery
