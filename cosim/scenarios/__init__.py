@@ -17,6 +17,7 @@ _MODULES = {
     "aging-fit": "aging_fit",
     "year": "year",
     "year-check": "year",
+    "usage": "usage",
     "uncertainty": "uncertainty",
     "observer": "faults",
     "fault-case-1": "faults",

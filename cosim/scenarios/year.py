@@ -1,27 +1,32 @@
-"""`cosim run year`: one year of continuous cycling, CC-CV at 0.5C / 1C / 2C versus the
-health-adaptive LQ charger (paper Sec. 4.2, Figs. 5 and 7).
+"""`cosim run year`: one year of continuous cycling, CC-CV versus the paper's LQ charger
+and the health-aware charger (paper Sec. 4.2, Figs. 5 and 7; issue 24).
 
 Cycle: charge from SOC 0.6 to SOC_r = 0.98 (the charger under test), then the
-drive-cycle-like discharge of :mod:`cosim.scenarios.cycling` back to 0.6, at once
-again (continuous cycling). Coolant = ambient = ``AMBIENT_K`` (35 C): aging is
-accelerated against 25 C (blast-lite's calendar and cycling rates rise with T), as in
-the paper's accelerated one-year study; 35 C keeps the 2C charge below the chargers'
-45 C derating.
+drive-cycle-like discharge of :mod:`cosim.scenarios.cycling` back to 0.6, at once again
+(continuous cycling): the usage schedule ``paper_continuous_35C``
+(:mod:`cosim.scenarios.schedule`), run by the usage bench (:mod:`cosim.scenarios.bench`)
+like every other schedule. Coolant = ambient = ``AMBIENT_K`` (35 C): aging is
+accelerated against 25 C, as in the paper's accelerated one-year study; 35 C keeps the
+2C charge below the chargers' 45 C derating.
 
-Multiple time scales. A cycle lasts 40-75 min, i.e. 7000-13000 cycles a year. Every
-``rep_days`` days (default 7) one *representative* cycle is co-simulated in full at 1 s
-steps: plant FMU (external aging: theta = 1/(q Q0), R = r R0 from the truth) + the
-ChargeController stack + the cycler. The "true" aging (blast-lite, :class:`TrueAging`)
-is updated with that cycle's SOC and temperature history and carried over the cycles
-until the next representative one (``TrueAging.repeat``). The plant's V_c and T at the
-end of a cycle start the next one. The ``year-check`` study compares this with a run
-that co-simulates every cycle over one month.
+Chargers (:mod:`cosim.control.session`, :mod:`cosim.control.health_aware`): CC-CV at
+0.25C..3C (the Pareto family; 0.5/1/2C are the paper's), the paper's LQ ("optimal", Sec.
+3.3, with the identified Eqs. (5)-(6)), and the health-aware charger with and without
+the coolant command. A CC-CV "scheduled to finish at departure" is the same as CC-CV
+here: the departure is the end of the charge.
 
-Health adaptation (the optimal protocol): the BMS memory of theta and R is the state
-estimator's estimate at the end of the last cycle; once a month it re-seeds the
-estimator and thus the gain schedule (K1, K2 sliced at the estimated theta). The
-charger's linear aging model is :data:`cosim.aging.coefficients.IDENTIFIED`, never the
-truth.
+Multiple time scales. A cycle lasts 40-75 min, i.e. 7000-17000 cycles a year. By default
+one *representative* cycle is co-simulated every ``rep_days`` days (7) at 1 s steps
+(plant FMU with blast-lite's capacity and resistance fed back, charger stack, bench)
+and blast-lite's state is carried over the cycles in between (``TrueAging.repeat``).
+``--full-resolution`` (``full_resolution=True``) also co-simulates every cycle of the
+year for the paper's four protocols (two processes) and states the difference; the
+representative mode stays the default while they agree within
+``FULL_RESOLUTION_TOLERANCE_PP``.
+
+Health adaptation: the stack's estimator carries theta and R from cycle to cycle (the
+BMS memory seeds each co-simulated cycle); the LQ gain slice is taken at the estimated
+theta at every plug-in. No charger sees the truth.
 """
 from __future__ import annotations
 
@@ -36,25 +41,30 @@ from pathlib import Path
 import numpy as np
 
 from .. import plots
-from ..aging.coefficients import IDENTIFIED
-from ..aging.truth import TrueAging
 from ..cell import NOMINAL
-from ..control import ChargeController, GainTable, LQDesign
 from ..control.cellmodel import CellModel
-from ..master import System
-from .common import charge_time, plant_block
-from .cycling import Cycler
+from .aging_metrics import comparison_table, metrics
+from .bench import BlastTruth, run_usage
 from .report import PAPER, markdown_table, write_report, write_summary, write_table
+from .schedule import builtin
 
+USAGE = "paper_continuous_35C"
 AMBIENT_K = 308.15
 SOC_0, SOC_R = 0.6, 0.98
 DOD = SOC_R - SOC_0
 DAY_S = 86400.0
 YEAR_DAYS = 365.0
+#: the paper's four protocols (summary keys, figures)
 PROTOCOLS = {"cccv_0.5C": dict(mode1="cccv", c_rate=0.5), "cccv_1C": dict(mode1="cccv", c_rate=1.0),
              "cccv_2C": dict(mode1="cccv", c_rate=2.0), "optimal": dict(mode1="lq")}
-
-_TABLES: dict = {}
+#: the CC-CV family of the Pareto figure [C]
+FAMILY = (0.25, 0.5, 0.75, 1.0, 1.5, 2.0, 2.5, 3.0)
+QUICK_FAMILY = (0.5, 1.0, 2.0, 3.0)
+HEALTH_AWARE = ("health_aware", "health_aware_no_coolant")
+#: representative cycles are kept as the default while they agree with every cycle
+#: co-simulated to within this [percentage points of capacity fade]
+FULL_RESOLUTION_TOLERANCE_PP = 0.2
+FULL_RESOLUTION_WORKERS = 2
 
 
 def controller_model() -> CellModel:
@@ -62,185 +72,204 @@ def controller_model() -> CellModel:
     return CellModel(dataclasses.replace(NOMINAL, T_ambient_K=AMBIENT_K))
 
 
-def _gain_table(model: CellModel) -> GainTable:
-    # one table per process, shared by all cycles (building one takes about 1 s)
-    if "lq" not in _TABLES:
-        _TABLES["lq"] = GainTable(LQDesign(model, IDENTIFIED))
-    return _TABLES["lq"]
+def _family_key(c: float) -> str:
+    return f"cccv_{c:g}C"
 
 
-@dataclasses.dataclass
-class CycleResult:
-    t: np.ndarray        # s from the start of the cycle
-    soc: np.ndarray
-    T: np.ndarray        # K
-    I: np.ndarray        # A
-    V_t: np.ndarray
-    charge_s: float      # duration of the charge phase
-    duration_s: float
-    end_state: dict      # plant V_c, T at the end
-    estimates: tuple     # estimator (SOC, V_c, theta, R) at the end
-    false_alarm: bool    # Mode 2 entered during the charge (no fault is injected)
+def compared_protocols(quick: bool) -> list[str]:
+    """Every protocol of the study: the CC-CV family, the paper's LQ, the health-aware ones."""
+    fam = [_family_key(c) for c in (QUICK_FAMILY if quick else FAMILY)]
+    return fam + ["optimal"] + list(HEALTH_AWARE[:1] if quick else HEALTH_AWARE)
 
 
-def simulate_cycle(protocol: str, truth: TrueAging, start: dict, health: tuple[float, float],
-                   soc_hat0: float, model: CellModel) -> CycleResult:
-    """Co-simulate one charge + discharge cycle of ``protocol`` on the plant FMU."""
-    theta_bms, R_bms = health
-    system = System(1.0)
-    system.add(plant_block(SOC_0, T0=start["T"], theta=truth.theta, R=truth.R, external_aging=True,
-                           extra_start={"V_c": start["V_c"], "T_inf": AMBIENT_K}))
-    kw = dict(PROTOCOLS[protocol])
-    table = _gain_table(model) if kw["mode1"] == "lq" else None
-    charger = system.add(ChargeController(
-        "charger", model=model, soc_r=SOC_R, dod=DOD, aging=IDENTIFIED, table=table,
-        estimator=dict(soc0=soc_hat0, theta0=theta_bms, R0=R_bms, v_c0=start["V_c"]),
-        lq=dict(theta_reslice=1e9) if kw["mode1"] == "lq" else None,  # re-scheduled monthly only
-        **kw))
-    system.add(Cycler("cycler", soc_r=SOC_R, soc_min=SOC_0))
-    system.connect("plant.V_t", "charger.V_t")
-    system.connect("plant.T", "charger.T")
-    system.connect("cycler.I", "charger.I")  # the current V_t is measured with
-    system.connect("charger.I_cmd", "cycler.I_cmd")
-    system.connect("plant.SOC", "cycler.SOC")
-    system.connect("cycler.I", "plant.I")
-    system.connect("charger.T_inf_cmd", "plant.T_inf")
-    system.record(["plant.SOC", "plant.T", "plant.I", "plant.V_t", "plant.V_c", "cycler.phase", "charger.mode"])
-    system.stop_when("cycler.phase", ">=", 2.0)
-    r = system.run(6 * 3600.0)
-    if r.stop is None:
-        raise RuntimeError(f"{protocol}: the cycle did not end within 6 h (SOC {r.final('plant.SOC'):.3f})")
-    phase = r["cycler.phase"]
-    charging = phase == 0.0
-    return CycleResult(
-        t=r.time, soc=r["plant.SOC"], T=r["plant.T"], I=r["plant.I"], V_t=r["plant.V_t"],
-        charge_s=float(r.time[charging][-1]) if charging.any() else 0.0,
-        duration_s=float(r.time[-1]),
-        end_state={"V_c": float(r["plant.V_c"][-1]), "T": float(r["plant.T"][-1])},
-        estimates=tuple(charger.estimates),
-        false_alarm=bool((r["charger.mode"][charging] == 2.0).any()),
-    )
+def make_charger(protocol: str, model: CellModel):
+    """The charger under test for a protocol key."""
+    from ..control.health_aware import HealthAwareCharger
+    from ..control.session import ImmediateCharger
 
-
-def run_protocol(protocol: str, days: float = YEAR_DAYS, rep_days: float = 7.0,
-                 keep_profiles: tuple[int, ...] = ()) -> dict:
-    """Cycle ``protocol`` for ``days``; one co-simulated cycle every ``rep_days`` days."""
-    model = controller_model()
-    truth = TrueAging()
-    start = {"V_c": 0.0, "T": AMBIENT_K}
-    health = (NOMINAL.theta0, NOMINAL.R0_ohm)
-    soc_hat = SOC_0
-    month_len = days / 12.0 if days >= 28.0 else days
-    month, last_estimates = 0, None
-    rows, profiles, false_alarms, n_cycles = [], {}, 0, 0
-    t_wall = time.perf_counter()
-    while truth.t_s < days * DAY_S - 1.0:
-        day = truth.t_s / DAY_S
-        if int(day // month_len) != month:
-            # once a month the BMS re-seeds theta and R (and so the gain schedule)
-            # from the estimator's latest estimate
-            month = int(day // month_len)
-            health = last_estimates[2], last_estimates[3]
-        cyc = simulate_cycle(protocol, truth, start, health, soc_hat, model)
-        q0, r0 = truth.q, truth.r
-        truth.update(cyc.t, cyc.soc, cyc.T)
-        remaining = days * DAY_S - truth.t_s
-        n_rep = 1 + max(0, int(round(min(rep_days * DAY_S - cyc.duration_s, remaining) / cyc.duration_s)))
-        if n_rep > 1:
-            truth.repeat(n_rep - 1, rel_step=0.02, refresh_every=3)
-        n_cycles += n_rep
-        false_alarms += int(cyc.false_alarm)
-        rows.append([day, month, q0, r0, charge_time(cyc.t, cyc.soc, 0.65, 0.90), cyc.charge_s,
-                     cyc.duration_s, float(cyc.T.max()), n_rep, cyc.estimates[2], cyc.estimates[3],
-                     1.0 / (q0 * NOMINAL.capacity_C), r0 * NOMINAL.R0_ohm])
-        if len(rows) - 1 in keep_profiles:
-            charging = cyc.t <= cyc.charge_s
-            profiles[f"day_{day:.0f}"] = {"t": cyc.t[charging], "I": cyc.I[charging],
-                                          "soc": cyc.soc[charging]}
-        start = cyc.end_state
-        soc_hat = cyc.estimates[0]
-        last_estimates = cyc.estimates
-    rows.append([truth.t_s / DAY_S, 12, truth.q, truth.r] + [math.nan] * 5 + [math.nan, math.nan,
-                 truth.theta, truth.R])
-    table = np.array(rows, dtype=float)
-    monthly = []
-    for m in range(12 if days >= 28.0 else 1):
-        sel = (table[:-1, 1] == m) & np.isfinite(table[:-1, 4])
-        monthly.append(float(np.mean(table[:-1][sel, 4])) if sel.any() else math.nan)
-    return {
-        "protocol": protocol,
-        "capacity_fade_pct": (1.0 - truth.q) * 100.0,
-        "resistance_rise_pct": (truth.r - 1.0) * 100.0,
-        "charge_time_065_090_s": monthly,
-        "cycles": n_cycles,
-        "capacity_fade_per_1000_cycles_pct": (1.0 - truth.q) * 100.0 * 1000.0 / n_cycles,
-        "cycles_simulated": len(rows) - 1,
-        "false_alarms": false_alarms,
-        "T_max_K": float(np.nanmax(table[:, 7])),
-        "wall_s": time.perf_counter() - t_wall,
-        "rows": table,
-        "profiles": profiles,
-    }
+    if protocol == "optimal":
+        return ImmediateCharger(model, lq=True)
+    if protocol == "health_aware":
+        return HealthAwareCharger(model)
+    if protocol == "health_aware_no_coolant":
+        return HealthAwareCharger(model, cooling=False, key=protocol)
+    if protocol.startswith("cccv_") and protocol.endswith("C"):
+        return ImmediateCharger(model, float(protocol[5:-1]))
+    raise ValueError(f"unknown protocol {protocol!r}")
 
 
 ROW_HEADER = ["day", "month", "q", "r", "charge_time_065_090_s", "charge_s", "cycle_s", "T_max_K",
               "cycles_represented", "theta_hat_per_C", "R_hat_ohm", "theta_true_per_C", "R_true_ohm"]
 
 
+def run_protocol(protocol: str, days: float = YEAR_DAYS, rep_days: float | None = 7.0,
+                 keep_profiles: tuple[int, ...] = ()) -> dict:
+    """Cycle ``protocol`` for ``days``: one co-simulated cycle every ``rep_days`` days
+    (0 or None: every cycle). Rows (:data:`ROW_HEADER`) hold q and r after each
+    co-simulated cycle and the stretch it represents."""
+    usage = builtin(USAGE)
+    model = controller_model()
+    charger = make_charger(protocol, model)
+    rep = rep_days if rep_days else None
+    res = run_usage(usage, charger, BlastTruth(), days, rep_days=rep, keep_profiles=keep_profiles)
+    m = metrics(res)
+    c = res.col
+    day = c("t_start_s") / DAY_S
+    month_len = days / 12.0 if days >= 28.0 else days
+    month = np.minimum(np.floor(day / month_len), 11 if days >= 28.0 else 0)
+    rows = np.column_stack([day, month, c("q"), c("r"), c("charge_065_090_s"), c("charge_s"),
+                            c("t_end_s") - c("t_start_s"), c("T_max_K"), c("copies"), c("theta_hat"),
+                            c("R_hat"), 1.0 / (c("q") * NOMINAL.capacity_C), c("r") * NOMINAL.R0_ohm])
+    f = res.final
+    rows = np.vstack([rows, [f["t_s"] / DAY_S, 12, f["q"], f["r"]] + [math.nan] * 7
+                      + [1.0 / (f["q"] * NOMINAL.capacity_C), f["r"] * NOMINAL.R0_ohm]])
+    monthly = []
+    for k in range(12 if days >= 28.0 else 1):
+        sel = (rows[:-1, 1] == k) & np.isfinite(rows[:-1, 4])
+        monthly.append(float(np.mean(rows[:-1][sel, 4])) if sel.any() else math.nan)
+    profiles = {f"day_{p['day']:.0f}": p for p in res.profiles.values()}
+    out = dict(m)
+    out.update({
+        "protocol": protocol,
+        "resistance_rise_pct": m["resistance_rise_pct"],
+        "charge_time_065_090_s": monthly,
+        "capacity_fade_per_1000_cycles_pct": m["capacity_fade_pct"] * 1000.0 / max(m["cycles"], 1),
+        "rows": rows,
+        "profiles": profiles,
+        "plans": list(charger.log) if protocol in HEALTH_AWARE else [],
+    })
+    return out
+
+
 def _run_one(args):
     return run_protocol(*args)
 
 
+SUMMARY_KEYS = ("label", "capacity_fade_pct", "resistance_rise_pct", "charge_time_065_090_s", "cycles",
+                "capacity_fade_per_1000_cycles_pct", "cycles_simulated", "false_alarms", "T_max_K",
+                "efc", "capacity_fade_per_efc_pct", "capacity_fade_per_1000_efc_pct", "fade_calendar_pct",
+                "fade_cycle_pct", "fade_break_in_pct", "rise_calendar_pct", "rise_cycle_pct", "charge_s_mean",
+                "charge_065_090_s_mean", "time_soc_above_0.8_h_per_day", "T_max_charge_K", "V_max_charge_V",
+                "wall_s")
+
+
+def _pool_map(jobs, workers: int):
+    if workers > 1 and len(jobs) > 1:
+        with ProcessPoolExecutor(min(workers, len(jobs))) as pool:
+            return list(pool.map(_run_one, jobs))
+    return [_run_one(j) for j in jobs]
+
+
 def run(out: Path, quick: bool = False, days: float | None = None, rep_days: float | None = None,
-        workers: int | None = None) -> dict:
+        workers: int | None = None, full_resolution: bool = False) -> dict:
+    """The study (module docstring); ``full_resolution`` adds every-cycle runs of the
+    paper's four protocols and their comparison with the representative ones."""
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     days = days if days is not None else (14.0 if quick else YEAR_DAYS)
     rep_days = 7.0 if rep_days is None else rep_days
+    protocols = compared_protocols(quick)
     n_rep = int(math.ceil(days / rep_days))
     keep = tuple(sorted({0, n_rep // 2, n_rep - 1}))
-    workers = workers or min(len(PROTOCOLS), os.cpu_count() or 1)
+    workers = workers or min(len(protocols), os.cpu_count() or 1)
     t0 = time.perf_counter()
-    jobs = [(p, days, rep_days, keep) for p in PROTOCOLS]
-    if workers > 1:
-        with ProcessPoolExecutor(workers) as pool:
-            results = dict(zip(PROTOCOLS, pool.map(_run_one, jobs)))
-    else:
-        results = {p: _run_one(j) for p, j in zip(PROTOCOLS, jobs)}
+    results = dict(zip(protocols, _pool_map([(p, days, rep_days, keep) for p in protocols], workers)))
     wall = time.perf_counter() - t0
 
     for p, res in results.items():
         write_table(out / f"year_{p}.csv", ROW_HEADER, res["rows"].tolist())
-    summary = {p: {k: res[k] for k in ("capacity_fade_pct", "resistance_rise_pct", "charge_time_065_090_s",
-                                        "cycles", "capacity_fade_per_1000_cycles_pct", "cycles_simulated",
-                                        "false_alarms", "T_max_K")}
-               for p, res in results.items()}
+    summary = {p: {k: res[k] for k in SUMMARY_KEYS} for p, res in results.items()}
     summary["settings"] = {"days": days, "rep_days": rep_days, "ambient_K": AMBIENT_K, "soc_0": SOC_0,
-                           "soc_r": SOC_R, "truth": "blast-lite Lfp_Gr_SonyMurata3Ah_Battery (break-in kept)"}
+                           "soc_r": SOC_R, "usage": USAGE, "protocols": protocols,
+                           "truth": BlastTruth.label}
     summary["year_study_s"] = wall
-    _figures(out, results)
+    summary["pareto"] = _pareto(results, protocols)
+    if full_resolution:
+        summary["full_resolution"] = run_full_resolution(days, results)
+    _figures(out, results, summary)
     check = out.parent / "year-check" / "summary.json"
     write_summary(out, summary)
-    _report(out, summary, json.loads(check.read_text()) if check.exists() else None)
+    _report(out, summary, results, json.loads(check.read_text()) if check.exists() else None)
     return summary
 
 
-def _figures(out: Path, results: dict) -> None:
+def run_full_resolution(days: float, representative: dict | None = None,
+                        workers: int = FULL_RESOLUTION_WORKERS) -> dict:
+    """Every cycle co-simulated for the paper's four protocols (``workers`` processes),
+    and the difference to the representative results if given."""
+    t0 = time.perf_counter()
+    jobs = [(p, days, None, ()) for p in ("cccv_2C", "optimal", "cccv_1C", "cccv_0.5C")]
+    res = dict(zip((j[0] for j in jobs), _pool_map(jobs, workers)))
+    wall = time.perf_counter() - t0
+    out = {"wall_s": wall, "workers": workers, "days": days, "tolerance_pp": FULL_RESOLUTION_TOLERANCE_PP}
+    worst = 0.0
+    for p in PROTOCOLS:
+        r = res[p]
+        entry = {k: r[k] for k in ("capacity_fade_pct", "resistance_rise_pct", "cycles", "cycles_simulated",
+                                   "capacity_fade_per_1000_efc_pct", "efc", "fade_calendar_pct",
+                                   "fade_cycle_pct", "fade_break_in_pct", "wall_s", "false_alarms", "T_max_K")}
+        if representative is not None and p in representative:
+            rp = representative[p]
+            entry["fade_difference_pp"] = rp["capacity_fade_pct"] - r["capacity_fade_pct"]
+            entry["resistance_difference_pp"] = rp["resistance_rise_pct"] - r["resistance_rise_pct"]
+            worst = max(worst, abs(entry["fade_difference_pp"]))
+        out[p] = entry
+    if representative is not None:
+        out["max_abs_fade_difference_pp"] = worst
+        out["representative_is_default"] = worst <= FULL_RESOLUTION_TOLERANCE_PP
+    return out
+
+
+def _pareto(results: dict, protocols) -> dict:
+    """Fade per 1000 EFC against the mean 0.65 -> 0.9 charge time; the health-aware
+    points against the CC-CV curve (linear in charge time between its points)."""
+    fam = sorted((p for p in protocols if p.startswith("cccv_")), key=lambda p: results[p]["charge_065_090_s_mean"])
+    x = np.array([results[p]["charge_065_090_s_mean"] for p in fam])
+    y = np.array([results[p]["capacity_fade_per_1000_efc_pct"] for p in fam])
+    out = {"cccv": {p: [float(results[p]["charge_065_090_s_mean"]), float(results[p]["capacity_fade_per_1000_efc_pct"])]
+                    for p in fam}}
+    for p in [q for q in protocols if q not in fam]:
+        xp, yp = results[p]["charge_065_090_s_mean"], results[p]["capacity_fade_per_1000_efc_pct"]
+        inside = x[0] <= xp <= x[-1]
+        y_curve = float(np.interp(xp, x, y)) if inside else math.nan
+        # beyond the curve's fast end: compare with its fastest point (faster and no worse dominates)
+        if xp < x[0]:
+            y_curve = float(y[0])
+        out[p] = {"charge_065_090_s": xp, "fade_per_1000_efc_pct": yp, "curve_fade_per_1000_efc_pct": y_curve,
+                  "below_curve_pct": 100.0 * (y_curve - yp) / y_curve if math.isfinite(y_curve) else math.nan,
+                  "on_or_beyond_curve": bool(math.isfinite(y_curve) and yp <= y_curve * (1.0 + 0.005))}
+    return out
+
+
+def _color(p: str):
+    if p in plots.COLORS:
+        return plots.COLORS[p]
+    return {"health_aware": "tab:purple", "health_aware_no_coolant": "tab:orange"}.get(p, "tab:gray")
+
+
+def _label(results, p):
+    return results[p]["label"]
+
+
+def _figures(out: Path, results: dict, summary: dict) -> None:
     opt = results["optimal"]
-    fig, ax = plots.panels(2, title="Optimal charging over the year (representative cycles)")
+    fig, ax = plots.panels(2, title="LQ optimal charging over the year (representative cycles)")
+    n = max(1, len(opt["profiles"]) - 1)
     for k, (name, prof) in enumerate(opt["profiles"].items()):
-        c = plots.plt.cm.viridis(k / max(1, len(opt["profiles"]) - 1))
+        c = plots.plt.cm.viridis(k / n)
         ax[0].plot(prof["t"] / 60.0, -prof["I"] / NOMINAL.one_C_A, color=c, label=name.replace("_", " "))
         ax[1].plot(prof["t"] / 60.0, prof["soc"], color=c)
     ax[0].set_ylabel("charge rate [C]")
-    ax[0].legend(fontsize=8)
+    ax[0].legend(fontsize=8, loc="lower left")
     ax[1].set_ylabel("SOC [1]")
     ax[1].set_xlabel("time into the charge [min]")
     plots.save(fig, out / "fig5_optimal_current.png")
 
-    fig, ax = plots.panels(3, title="CC-CV vs optimal over the year (Fig. 7)", sharex=False)
-    for p, res in results.items():
-        kw = dict(color=plots.COLORS.get(p), label=p)
+    shown = [p for p in list(PROTOCOLS) + list(HEALTH_AWARE) if p in results]
+    fig, ax = plots.panels(3, title="CC-CV vs LQ optimal vs health-aware over the year (Fig. 7)", sharex=False)
+    for p in shown:
+        res = results[p]
+        kw = dict(color=_color(p), label=_label(results, p))
         months = np.arange(1, len(res["charge_time_065_090_s"]) + 1)
         ax[0].plot(months, np.array(res["charge_time_065_090_s"]) / 60.0, marker="o", **kw)
         rows = res["rows"]
@@ -248,40 +277,87 @@ def _figures(out: Path, results: dict) -> None:
         ax[2].plot(rows[:, 0], (rows[:, 3] - 1.0) * 100.0, **kw)
     ax[0].set_xlabel("month")
     ax[0].set_ylabel("t(SOC 0.65->0.9) [min]")
-    ax[0].legend(fontsize=8)
+    ax[0].legend(fontsize=7, loc="center left", bbox_to_anchor=(1.01, 0.5))
     ax[1].set_ylabel("capacity fade [%]")
     ax[2].set_ylabel("resistance rise [%]")
     ax[2].set_xlabel("day")
     plots.save(fig, out / "fig7_year.png")
 
+    par = summary["pareto"]
+    fig, ax = plots.plt.subplots(figsize=(7.5, 4.6))
+    fam = list(par["cccv"])
+    xs = [par["cccv"][p][0] / 60.0 for p in fam]
+    ys = [par["cccv"][p][1] for p in fam]
+    ax.plot(xs, ys, "-o", color="tab:blue", label="CC-CV family")
+    for p, x_, y_ in zip(fam, xs, ys):
+        ax.annotate(_label(results, p).replace("CC-CV ", ""), (x_, y_), textcoords="offset points",
+                    xytext=(6, 4), fontsize=8, color="tab:blue")
+    marks = {"optimal": "s", "health_aware": "*", "health_aware_no_coolant": "D"}
+    for p, mk in marks.items():
+        if p in par:
+            ax.plot(par[p]["charge_065_090_s"] / 60.0, par[p]["fade_per_1000_efc_pct"], mk, ms=11 if mk == "*" else 8,
+                    color=_color(p), label=_label(results, p), linestyle="none")
+    ax.set_xlabel("charge time SOC 0.65 -> 0.9 [min] (mean over the year)")
+    ax.set_ylabel("capacity fade per 1000 EFC [%]")
+    ax.set_title("Continuous cycling at 35 C: fade per equivalent full cycle vs charge time", fontsize=10)
+    ax.legend(fontsize=8, loc="upper left")
+    plots.save(fig, out / "fig_pareto.png")
 
-def _report(out: Path, summary: dict, check: dict | None) -> None:
+
+def _report(out: Path, summary: dict, results: dict, check: dict | None) -> None:
     paper = PAPER["year"]
     rows = []
     for p in PROTOCOLS:
         s = summary[p]
-        ct = [c for c in s["charge_time_065_090_s"] if math.isfinite(c)]
-        rows.append([p, s["capacity_fade_pct"], paper["capacity_fade_pct"][p], s["resistance_rise_pct"],
+        ct = [c for c in s["charge_time_065_090_s"] if c is not None and math.isfinite(c)]
+        rows.append([s["label"], s["capacity_fade_pct"], paper["capacity_fade_pct"][p], s["resistance_rise_pct"],
                      paper["resistance_rise_pct"][p], ct[0] if ct else math.nan, ct[-1] if ct else math.nan,
                      s["cycles"], s["capacity_fade_per_1000_cycles_pct"], s["false_alarms"]])
     body = markdown_table(["protocol", "fade [%] ours", "fade [%] paper", "R rise [%] ours",
                            "R rise [%] paper", "t(0.65->0.9) first month [s]", "last month [s]",
                            "cycles", "fade per 1000 cycles [%]", "false alarms"], rows)
     st = summary["settings"]
+    order = [p for p in st["protocols"]]
     text = [body, "",
             f"{st['days']:g} days at {st['ambient_K'] - 273.15:.0f} C ambient, SOC {st['soc_0']} -> {st['soc_r']} "
-            f"and back with the drive-cycle discharge; one co-simulated cycle every {st['rep_days']:g} days, "
-            f"aging carried across the cycles in between. Truth: {st['truth']}. Wall time "
-            f"{summary['year_study_s']:.1f} s for the four protocols.",
+            f"and back with the drive-cycle discharge (usage schedule `{st['usage']}`); one co-simulated cycle "
+            f"every {st['rep_days']:g} days, aging carried across the cycles in between. Truth: {st['truth']}. "
+            f"Wall time {summary['year_study_s']:.1f} s for {len(order)} protocols.",
             "", "![year](fig7_year.png)", "", "![optimal](fig5_optimal_current.png)"]
     sections = [("Result", "\n".join(text))]
+    par = summary["pareto"]
+    fair = [comparison_table(summary, order), ""]
+    for p in [q for q in order if q in par and q != "cccv"]:
+        e = par[p]
+        if not e.get("charge_065_090_s"):
+            continue
+        fair.append(f"- {summary[p]['label']}: {e['fade_per_1000_efc_pct']:.3f} % per 1000 EFC at "
+                    f"{e['charge_065_090_s'] / 60:.1f} min; the CC-CV curve there: "
+                    f"{e['curve_fade_per_1000_efc_pct']:.3f} % ({e['below_curve_pct']:+.1f} % below it: "
+                    f"{'on or beyond' if e['on_or_beyond_curve'] else 'above'} the curve).")
+    fair += ["", "![pareto](fig_pareto.png)"]
+    sections.append(("Fair comparison: per equivalent full cycle, calendar and cycle parts", "\n".join(fair)))
+    fr = summary.get("full_resolution")
+    if fr:
+        frows = [[summary[p]["label"], fr[p]["capacity_fade_pct"], summary[p]["capacity_fade_pct"],
+                  fr[p].get("fade_difference_pp", math.nan), fr[p]["resistance_rise_pct"],
+                  summary[p]["resistance_rise_pct"], fr[p]["cycles"], fr[p]["wall_s"]] for p in PROTOCOLS]
+        t = markdown_table(["protocol", "fade every cycle [%]", "fade representative [%]", "difference [pp]",
+                            "R rise every cycle [%]", "R rise representative [%]", "cycles co-simulated",
+                            "wall [s]"], frows)
+        verdict = ("the representative-cycle mode stays the default" if fr.get("representative_is_default")
+                   else "the representative-cycle mode differs by more than the tolerance")
+        sections.append(("Every cycle co-simulated (full resolution)", t + "\n\n" +
+                         f"Four protocols, every cycle at 1 s steps, {fr['workers']} processes: {fr['wall_s']:.0f} s. "
+                         f"Largest difference {fr.get('max_abs_fade_difference_pp', math.nan):.3f} pp "
+                         f"(tolerance {fr['tolerance_pp']} pp): {verdict}."))
     if check:
         sections.append(("Representative cycles vs every cycle (one month)", check["text"]))
     fade = ", ".join(f"{k} {v}" for k, v in paper["capacity_fade_pct"].items())
     rise = ", ".join(f"{k} {v}" for k, v in paper["resistance_rise_pct"].items())
     sections.append(("Paper", f"Capacity fade [%]: {fade}. Resistance rise [%]: {rise}. "
                               f"Charge time: {paper['charge_time']}."))
-    write_report(out, "One year of cycling: CC-CV vs optimal charging", sections)
+    write_report(out, "One year of cycling: CC-CV vs optimal vs health-aware charging", sections)
 
 
 CHECK_PROTOCOLS = ("cccv_1C", "optimal")
@@ -294,11 +370,10 @@ def run_year_check(out: Path, quick: bool = False, days: float | None = None) ->
     out.mkdir(parents=True, exist_ok=True)
     days = days if days is not None else (2.0 if quick else 30.0)
     rep = 1.0 if quick else 7.0
-    jobs = [(p, days, r) for p in CHECK_PROTOCOLS for r in (rep, 0.0)]
-    with ProcessPoolExecutor(min(len(jobs), os.cpu_count() or 1)) as pool:
-        res = list(pool.map(_run_one, jobs))
+    jobs = [(p, days, r, ()) for p in CHECK_PROTOCOLS for r in (rep, 0.0)]
+    res = _pool_map(jobs, min(len(jobs), os.cpu_count() or 1))
     summary, rows = {}, []
-    for (p, _, r), result in zip(jobs, res):
+    for (p, _, r, _), result in zip(jobs, res):
         key = "representative" if r > 0 else "every_cycle"
         summary.setdefault(p, {})[key] = {k: result[k] for k in ("capacity_fade_pct", "resistance_rise_pct",
                                                                   "cycles", "cycles_simulated", "wall_s")}
