@@ -71,15 +71,16 @@ def year_quick(tmp_path_factory, battery_fmu):
         summary = year.run(out, quick=True, workers=1)  # in-process: the protocols in order
     finally:
         mp.undo()
-    assert len(models) == len(year.PROTOCOLS)
-    histories = dict(zip(year.PROTOCOLS, (m._seen for m in models)))
+    protocols = year.compared_protocols(quick=True)
+    assert len(models) == len(protocols)
+    histories = dict(zip(protocols, (m._seen for m in models)))
     return out, summary, histories
 
 
 def test_year_study_short_horizon(year_quick):
     tmp_path, summary, histories = year_quick
     disk = json.loads((tmp_path / "summary.json").read_text())
-    assert set(disk) >= {"cccv_0.5C", "cccv_1C", "cccv_2C", "optimal"}
+    assert set(disk) >= {"cccv_0.5C", "cccv_1C", "cccv_2C", "optimal", "health_aware", "pareto"}
     for p in ("cccv_0.5C", "cccv_1C", "cccv_2C", "optimal"):
         s = summary[p]
         assert s["false_alarms"] == 0
@@ -95,7 +96,7 @@ def test_year_study_short_horizon(year_quick):
     assert t["cccv_1C"] / t["cccv_2C"] == pytest.approx(2.0, rel=0.05)
     # more cycles in the same two weeks with faster charging
     assert summary["cccv_2C"]["cycles"] > summary["cccv_1C"]["cycles"] > summary["cccv_0.5C"]["cycles"]
-    for f in ("fig7_year.png", "fig5_optimal_current.png", "report.md", "year_optimal.csv"):
+    for f in ("fig7_year.png", "fig5_optimal_current.png", "fig_pareto.png", "report.md", "year_optimal.csv"):
         assert (tmp_path / f).stat().st_size > 0
 
 

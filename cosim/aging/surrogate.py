@@ -504,7 +504,7 @@ def write_coefficients_module(report: FitReport, path: Path | str = COEFFICIENTS
 Written by ``cosim.aging.surrogate.write_coefficients_module`` from the default storage
 and cycling tests of :mod:`cosim.aging.surrogate` (blast-lite as the cell lab);
 regenerate with ``python -m cosim.aging.surrogate --write-coefficients``.
-``tests/test_aging_surrogate.py`` checks that a fresh identification reproduces them.
+``tests/test_aging_surrogate.py`` checks that a fresh (shorter) identification agrees with them.
 
 Fit at generation: R^2 {r2}; rows {report.rows}.
 """

@@ -3,7 +3,7 @@
 Written by ``cosim.aging.surrogate.write_coefficients_module`` from the default storage
 and cycling tests of :mod:`cosim.aging.surrogate` (blast-lite as the cell lab);
 regenerate with ``python -m cosim.aging.surrogate --write-coefficients``.
-``tests/test_aging_surrogate.py`` checks that a fresh identification reproduces them.
+``tests/test_aging_surrogate.py`` checks that a fresh (shorter) identification agrees with them.
 
 Fit at generation: R^2 calendar_q_log_rate 0.971, calendar_r_log_rate 1.000, cycle_q_level 0.987, cycle_r_rate 0.979; rows {'calendar': 2880, 'cycle_q': 1201, 'cycle_r': 1201}.
 """

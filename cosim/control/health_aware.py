@@ -155,9 +155,11 @@ class HealthAwareCharger(SessionCharger):
             dr = dr + sur.resistance_calendar_rate(s_k, T_k) * d_k
         return Q, dr
 
-    def _evaluate(self, t: float, s: ChargeSession, estimates, T_cell: float, I: float, Tc: float):
+    def _evaluate(self, t: float, s: ChargeSession, estimates, T_cell: float, I: float, Tc: float,
+                  starts: np.ndarray | None = None):
         """(best plan of this (I, T_c) over the start times or None if none is feasible,
-        the predicted charge, the number of start times tried)."""
+        the predicted charge, the number of start times tried); ``starts`` [s] instead of
+        the start-time grid, to price given starts."""
         soc0, v_c, theta, R = estimates
         m, h = self.model, self.health
         amb = s.ambient_K(t)
@@ -166,14 +168,15 @@ class HealthAwareCharger(SessionCharger):
                               limiter=self.limiter)
         D = pred.duration_s
         if s.t_depart_s is None:
-            starts = np.array([t])
+            grid = np.array([t])
             feasible = s.max_charge_s is None or D <= s.max_charge_s
             t_end = t + D
         else:
             latest = s.t_depart_s - D * (1.0 + self.margin_rel) - self.margin_s
             feasible = latest >= t
-            starts = np.append(np.arange(t, latest, self.start_step_s), latest) if feasible else np.array([t])
+            grid = np.append(np.arange(t, latest, self.start_step_s), latest) if feasible else np.array([t])
             t_end = s.t_depart_s
+        starts = grid if starts is None else np.asarray(starts, dtype=float)
         if not feasible:
             return None, pred, 0
         # calendar: idle at soc0 (ambient) until t_s, the charge, idle at the target

@@ -75,8 +75,14 @@ class BmsSeed:
 _TABLES: dict = {}
 
 
+def _model_key(model: CellModel) -> tuple:
+    """What a gain table depends on (tables take ~1 s to build: one per cell per process)."""
+    c = model.cell
+    return (c.name, c.capacity_C, c.R0_ohm, c.tau_RC_s, c.C1_F, c.T_ambient_K, c.I_charge_max_A, c.V_max_V)
+
+
 def _cc_table(model: CellModel) -> GainTable:
-    key = ("cc", id(model))
+    key = ("cc", _model_key(model))
     if key not in _TABLES:
         # weights for the largest charging current, no aging terms: the LQ current
         # saturates at the session's I_star outside the last 0.1 % of SOC (lq.py)
@@ -88,7 +94,7 @@ def _cc_table(model: CellModel) -> GainTable:
 def _lq_table(model: CellModel) -> GainTable:
     from cosim.aging.coefficients import IDENTIFIED
 
-    key = ("lq", id(model))
+    key = ("lq", _model_key(model))
     if key not in _TABLES:
         _TABLES[key] = (model, GainTable(LQDesign(model, IDENTIFIED)))
     return _TABLES[key][1]

@@ -29,7 +29,7 @@ Multiple time scales (``rep_days``):
 
 Chunks for the truth share their boundary sample (their durations add up to the
 elapsed time); samples at rest (I = 0 over a whole minute) are thinned to one a minute
-before they reach blast-lite (its stressors are time integrals: same result to 1e-6 of
+before they reach blast-lite (its stressors are time integrals: same result to 1e-5 of
 the fade, ``tests/test_usage.py``).
 """
 from __future__ import annotations

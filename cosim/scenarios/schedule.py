@@ -153,6 +153,12 @@ class DriveProfile:
     def table(self, step_s: float) -> list[float] | None:
         """The profile at tau = 0, step, 2 step, ... over one period, if the period is a
         whole number of steps (the bench then looks it up by index), else None."""
+        cache = self.__dict__.setdefault("_tables", {})
+        if step_s not in cache:
+            cache[step_s] = self._table(step_s)
+        return cache[step_s]
+
+    def _table(self, step_s: float) -> list[float] | None:
         period = 300.0 if self.kind == "drive_cycle" else self.period_s
         n = period / step_s
         if abs(n - round(n)) > 1e-9 or round(n) < 1:
