@@ -1,7 +1,10 @@
-"""Wall time of the full one-year study (4 protocols, 365 days) on this machine.
+"""Wall time of the one-year study on this machine.
 
-Prints ``year_study_s: <x> s`` (goal <= 60 s on 2 cores) and the simulated cycles per
-wall second."""
+Prints ``year_study_s: <x> s`` (representative cycles: every protocol of the study,
+goal <= 60 s on 2 cores) and the simulated cycles per wall second, and
+``year_full_resolution_s: <x> s``: the paper's four protocols with every cycle of the
+year co-simulated at 1 s steps, in two processes (goal <= 600 s on 2 cores), with the
+co-simulated ticks per wall second."""
 from __future__ import annotations
 
 import tempfile
@@ -16,12 +19,20 @@ def run(print_fn=print) -> dict:
         t0 = time.perf_counter()
         summary = year.run(Path(tmp), quick=False)
         wall = time.perf_counter() - t0
-    cycles = sum(summary[p]["cycles"] for p in year.PROTOCOLS)
-    simulated = sum(summary[p]["cycles_simulated"] for p in year.PROTOCOLS)
+    protocols = summary["settings"]["protocols"]
+    cycles = sum(summary[p]["cycles"] for p in protocols)
+    simulated = sum(summary[p]["cycles_simulated"] for p in protocols)
     figures = {"year_study_s": wall, "year_cycles_represented": cycles, "year_cycles_cosimulated": simulated}
     print_fn(f"year_study_s: {wall:.1f} s")
     print_fn(f"year_cycles_represented: {cycles} cycles")
     print_fn(f"year_cycles_cosimulated: {simulated} cycles")
+
+    full = year.run_full_resolution(year.YEAR_DAYS, None, workers=year.FULL_RESOLUTION_WORKERS)
+    ticks = 4 * year.YEAR_DAYS * year.DAY_S  # 1 s steps, four protocols
+    figures["year_full_resolution_s"] = full["wall_s"]
+    figures["year_full_resolution_ticks_per_s"] = ticks / full["wall_s"]
+    print_fn(f"year_full_resolution_s: {full['wall_s']:.1f} s")
+    print_fn(f"year_full_resolution_ticks_per_s: {ticks / full['wall_s']:.0f} ticks/s")
     return figures
 
 

@@ -26,6 +26,7 @@ STUDY_HELP = {
     "aging-fit": "least-squares identification of Eqs. (5)-(6) from blast-lite",
     "year": "Figs. 5 and 7: one year of continuous cycling, 4 protocols",
     "year-check": "representative cycles vs every cycle co-simulated over one month",
+    "usage": "a year of daily driving at 25 C and 35 C: CC-CV, scheduled CC-CV, LQ, health-aware",
     "uncertainty": "Fig. 6: month-six optimal current with R1*C1 and theta errors",
     "observer": "Fig. 8: state and fault estimates from wrong initial values",
     "fault-case-1": "Fig. 9: a 5 W fault at t = 10 min",
@@ -120,9 +121,14 @@ def _cmd_run(args) -> int:
 
     if args.study not in STUDIES:
         raise UsageError(f"unknown study {args.study!r}; choose from: {', '.join(STUDIES)}")
+    options = {}
+    if args.full_resolution:
+        if args.study != "year":
+            raise UsageError(f"--full-resolution is an option of the year study, not of {args.study!r}")
+        options["full_resolution"] = True
     out = output_folder(args.out or Path("out") / args.study)
     build.ensure_fmus()
-    summary = STUDIES[args.study](out, quick=args.quick)
+    summary = STUDIES[args.study](out, quick=args.quick, **options)
     print(f"{args.study}: results in {out}")
     for key, value in (summary or {}).items():
         if isinstance(value, (int, float)) or (isinstance(value, str) and len(value) < 80):
@@ -233,6 +239,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("study", metavar="STUDY", help="study name (listed below)")
     p.add_argument("--out", help="output folder, created if missing (default out/STUDY)")
     p.add_argument("--quick", action="store_true", help="short horizon, for smoke runs and tests")
+    p.add_argument("--full-resolution", action="store_true",
+                   help="year: also co-simulate every cycle of the paper's four protocols and compare")
     p.add_argument("--cell", help="cell file the controllers are designed from (default: the project's cell)")
     p.set_defaults(func=_cmd_run)
 

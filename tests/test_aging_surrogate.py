@@ -50,7 +50,7 @@ def test_least_squares_recovers_known_calendar_laws():
     reads ln(dQ/dt) at the window midpoints: O(window^2) error, 5-day windows)."""
     true = S.identified().coeffs
     tests = _synthetic_storage(true, (0.1, 0.3, 0.5, 0.7, 0.9, 1.0), (283.15, 298.15, 313.15, 323.15))
-    b, m, d, r2q, r2r, n = S.fit_calendar(tests)
+    b, m, d, r2q, r2r, _n = S.fit_calendar(tests)
     assert r2q > 0.999 and r2r > 0.999999
     fitted = S.AgingSurrogate(S.SurrogateCoefficients(tuple(b), tuple(m), true.beta, true.N_b, true.n_b, true.a,
                                                       tuple(d), true.e))

@@ -112,7 +112,7 @@ def test_stack_cccv_matches_the_cccv_charger(battery_fmu, rate):
         s.add(plant_block(0.6, T0=308.15, extra_start={"T_inf": 308.15}))
         if kind == "cccv":
             s.add(ChargeController("charger", model=model, mode1="cccv", c_rate=rate, soc_r=0.98,
-                                   estimator=dict(soc0=0.6)))
+                                   estimator={"soc0": 0.6}))
         else:
             ctrl = s.add(cccv_stack(model, BmsSeed(0.6, 0.0, model.theta0, model.R0)))
             arm(ctrl, soc_target=0.98, dod=0.38, I_A=rate * model.one_C, coolant_K=308.15)
@@ -301,7 +301,7 @@ def test_continuous_plan_is_per_efc_and_respects_the_charge_window():
     u = builtin("paper_continuous_35C")
     model = CellModel(dataclasses.replace(NOMINAL, T_ambient_K=308.15))
     ch = HealthAwareCharger(model)
-    mk = lambda m: ChargeSession(0.0, None, 0.98, u.power_limit_W, u.coolant_floor(0.0), u.ambient, 308.15,  # noqa: E731
+    mk = lambda m: ChargeSession(0.0, None, 0.98, u.power_limit_W, u.coolant_floor(0.0), u.ambient, 308.15,
                                  dod=0.38, max_charge_s=m, next_drive_s=1300.0)
     free = ch.plan(0.0, mk(None), (0.6, 0.0, model.theta0, model.R0), 308.15)
     assert free.t_start_s == 0.0 and free.feasible

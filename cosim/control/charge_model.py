@@ -89,8 +89,7 @@ def predict_charge(model: CellModel, *, soc0: float, soc_target: float, I_A: flo
                 reached = True
                 Is.append(0.0)
                 break
-        if I >= 0.0:  # the limiter allows no charge (derated to 0 at T_max): wait
-            I = 0.0
+        I = min(0.0, I)  # the limiter may allow no charge (derated to 0 at T_max): wait
         I = max(I, -(soc_target - soc) / (theta * dt))  # land on the target
         Is.append(I)
         q_heat = I * v_c + I * I * R - I * T * m.mu(soc)  # Eq. (7) heat terms

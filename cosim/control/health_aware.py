@@ -54,13 +54,24 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from cosim.aging.surrogate import AgingSurrogate, CycleStressors, HealthState, identified
+from cosim.aging.surrogate import (
+    AgingSurrogate,
+    CycleStressors,
+    HealthState,
+    identified,
+)
 from cosim.control.cellmodel import CellModel
 from cosim.control.charge_model import predict_charge, relax_temperature
 from cosim.control.limits import CurrentLimiter
-from cosim.control.session import BmsSeed, ChargeSession, SessionCharger, cccv_stack, power_limited_current
+from cosim.control.session import (
+    BmsSeed,
+    ChargeSession,
+    SessionCharger,
+    cccv_stack,
+    power_limited_current,
+)
 
-__all__ = ["HealthAwareCharger", "ChargePlan"]
+__all__ = ["ChargePlan", "HealthAwareCharger"]
 
 DAY = 86400.0
 #: length of the pieces a predicted charge is cut into for the calendar law [s]
@@ -185,7 +196,7 @@ class HealthAwareCharger(SessionCharger):
         # the charge, in pieces of about CHARGE_PIECE_S (the rates change slowly along it);
         # its start temperature relaxes from the plug-in value towards the ambient
         T0 = np.array([relax_temperature(T_cell, amb, x - t, m) for x in starts])
-        every = max(1, int(round(CHARGE_PIECE_S / self.dt)))
+        every = max(1, round(CHARGE_PIECE_S / self.dt))
         idx = np.unique(np.append(np.arange(0, len(pred.t_s), every), len(pred.t_s) - 1))
         tk, sk, Tk = pred.t_s[idx], pred.soc[idx], pred.T_K[idx] - pred.T_K[0]
         dr2 = np.zeros(len(starts))

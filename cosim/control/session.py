@@ -26,9 +26,8 @@ Units SI; I > 0 discharges.
 """
 from __future__ import annotations
 
-import math
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Callable
 
 from cosim.cell import AgingCoefficients
 from cosim.control.cellmodel import CellModel
@@ -36,8 +35,17 @@ from cosim.control.charge_model import predict_charge
 from cosim.control.decision import MODE_CHARGE
 from cosim.control.lq import GainTable, LQDesign, LQWeights
 
-__all__ = ["ChargeSession", "BmsSeed", "SessionCharger", "ImmediateCharger", "ScheduledCharger",
-           "cccv_stack", "lq_stack", "arm", "disarm"]
+__all__ = [
+    "BmsSeed",
+    "ChargeSession",
+    "ImmediateCharger",
+    "ScheduledCharger",
+    "SessionCharger",
+    "arm",
+    "cccv_stack",
+    "disarm",
+    "lq_stack",
+]
 
 
 @dataclass(frozen=True)
@@ -68,8 +76,8 @@ class BmsSeed:
     sigma_theta_rel: float = 0.05
 
     def estimator_kwargs(self) -> dict:
-        return dict(soc0=self.soc, v_c0=self.v_c, theta0=self.theta, R0=self.R,
-                    sigma_soc0=self.sigma_soc, sigma_theta0_rel=self.sigma_theta_rel)
+        return {"soc0": self.soc, "v_c0": self.v_c, "theta0": self.theta, "R0": self.R,
+                    "sigma_soc0": self.sigma_soc, "sigma_theta0_rel": self.sigma_theta_rel}
 
 
 _TABLES: dict = {}
@@ -106,7 +114,7 @@ def cccv_stack(model: CellModel, seed: BmsSeed, name: str = "charger"):
 
     # soc_r = 0: Mode 1 is done at its first tick (idle until armed; a start resets it)
     return ChargeController(name, model=model, mode1="lq", table=_cc_table(model), soc_r=0.0,
-                            estimator=seed.estimator_kwargs(), lq=dict(theta_reslice=1e9, soc_tol=0.0))
+                            estimator=seed.estimator_kwargs(), lq={"theta_reslice": 1e9, "soc_tol": 0.0})
 
 
 def lq_stack(model: CellModel, seed: BmsSeed, name: str = "charger"):
@@ -116,7 +124,7 @@ def lq_stack(model: CellModel, seed: BmsSeed, name: str = "charger"):
     from cosim.control.stack import ChargeController
 
     return ChargeController(name, model=model, mode1="lq", table=_lq_table(model), aging=IDENTIFIED, soc_r=0.0,
-                            estimator=seed.estimator_kwargs(), lq=dict(theta_reslice=1e9))
+                            estimator=seed.estimator_kwargs(), lq={"theta_reslice": 1e9})
 
 
 def arm(ctrl, *, soc_target: float, dod: float, I_A: float, coolant_K: float) -> bool:
@@ -215,7 +223,6 @@ class ImmediateCharger(SessionCharger):
         I = ctrl.mode1.table.design.w.design_current if self.lq else self.c_rate * self.model.one_C
         self._arm(ctrl, session, I, session.ambient_K(t))
         self.log.append({"t_plug_s": t, "t_start_s": t, "I_A": I})
-        return None
 
 
 class ScheduledCharger(SessionCharger):
@@ -261,4 +268,3 @@ class ScheduledCharger(SessionCharger):
     def wake(self, t, ctrl):
         s = self.session
         self._arm(ctrl, s, self.c_rate * self.model.one_C, s.ambient_K(t))
-        return None

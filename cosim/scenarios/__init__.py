@@ -29,10 +29,11 @@ _MODULES = {
 
 
 def _runner(name: str) -> Callable[..., dict]:
-    def run(out: Path, quick: bool = False) -> dict:
+    def run(out: Path, quick: bool = False, **options) -> dict:
+        """``options``: the study's own keywords (``full_resolution`` for ``year``)."""
         module = importlib.import_module(f"{__name__}.{_MODULES[name]}")
         fn = getattr(module, "run_" + name.replace("-", "_"), None) or module.run
-        return fn(Path(out), quick=quick)
+        return fn(Path(out), quick=quick, **options)
 
     run.__name__ = f"run_{name}"
     return run

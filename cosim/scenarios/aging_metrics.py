@@ -51,7 +51,7 @@ def metrics(res: UsageResult) -> dict:
         "resistance_rise_pct": 100.0 * (f["r"] - 1.0),
         "rise_calendar_pct": 100.0 * f["rise_calendar"],
         "rise_cycle_pct": 100.0 * f["rise_cycle"],
-        "cycles": int(round(res.cycles)),
+        "cycles": round(res.cycles),
         "cycles_simulated": len(res.rows),
         "charge_s_mean": _wmean(res.col("charge_s"), w),
         "charge_065_090_s_mean": _wmean(res.col("charge_065_090_s"), w),

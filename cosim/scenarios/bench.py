@@ -36,8 +36,8 @@ from __future__ import annotations
 
 import math
 from abc import ABC, abstractmethod
+from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Callable
 
 import numpy as np
 
@@ -574,7 +574,7 @@ def run_usage(usage: Usage, charger: SessionCharger, truth: AgingTruth, days: fl
                 bench.close()
             dur = bench.t - t_period
             remaining = end - bench.t
-            n_rep = 1 + max(0, int(round(min(rep_days * DAY - dur, remaining) / dur)))
+            n_rep = 1 + max(0, round(min(rep_days * DAY - dur, remaining) / dur))
             if n_rep > 1:
                 truth.skip(chunks, n_rep - 1)
                 for c in chunks:

@@ -61,6 +61,7 @@ Units inside: SI (s, K, A, W). Current sign as in the paper: I > 0 discharges.
 from __future__ import annotations
 
 import bisect
+import itertools
 import math
 import os
 from dataclasses import dataclass, field
@@ -68,10 +69,27 @@ from pathlib import Path
 
 from ..aging.profiles import DYNAMIC_PATTERN
 from ..cell import NOMINAL
-from ..config import MISSING, Array, Boolean, ConfigError, Number, String, Table, load_toml
+from ..config import (
+    MISSING,
+    Array,
+    Boolean,
+    ConfigError,
+    Number,
+    String,
+    Table,
+    load_toml,
+)
 
-__all__ = ["DriveProfile", "Drive", "Usage", "load_usage", "parse_usage", "builtin", "SCHEDULE_DIR",
-           "PATTERN_MEAN"]
+__all__ = [
+    "PATTERN_MEAN",
+    "SCHEDULE_DIR",
+    "Drive",
+    "DriveProfile",
+    "Usage",
+    "builtin",
+    "load_usage",
+    "parse_usage",
+]
 
 C2K = 273.15
 HOUR = 3600.0
@@ -163,7 +181,7 @@ class DriveProfile:
         n = period / step_s
         if abs(n - round(n)) > 1e-9 or round(n) < 1:
             return None
-        return [self.value(k * step_s) for k in range(int(round(n)))]
+        return [self.value(k * step_s) for k in range(round(n))]
 
 
 @dataclass(frozen=True)
@@ -267,7 +285,7 @@ def _profile(d: dict, key: str, file, duration_s: float | None) -> DriveProfile:
     if len(t) != len(v):
         raise ConfigError.at(file, f"{key}.{vkey}", f"has {len(v)} values for {len(t)} times",
                              allowed="one value per time_s entry")
-    if t[0] != 0.0 or any(b <= a for a, b in zip(t, t[1:])):
+    if t[0] != 0.0 or any(b <= a for a, b in itertools.pairwise(t)):
         raise ConfigError.at(file, f"{key}.time_s", "must start at 0 and increase",
                              allowed="0 = t0 < t1 < ... [s]")
     last = t[-1] - t[-2] if len(t) > 1 else 1.0
@@ -287,7 +305,7 @@ def parse_usage(data: dict, *, file: str | os.PathLike | None = None, name: str 
     if len(hours) != len(temps):
         raise ConfigError.at(file, "ambient.T_C", f"has {len(temps)} values for {len(hours)} hours",
                              allowed="one temperature per entry of ambient.hours")
-    if hours[0] != 0.0 or any(b <= a for a, b in zip(hours, hours[1:])) or hours[-1] * HOUR >= period:
+    if hours[0] != 0.0 or any(b <= a for a, b in itertools.pairwise(hours)) or hours[-1] * HOUR >= period:
         raise ConfigError.at(file, "ambient.hours", "must start at 0 and increase within the period",
                              allowed=f"0 = h0 < h1 < ... < {period / HOUR:g}")
     if cont and len(set(temps)) > 1:

@@ -18,7 +18,6 @@ days, every day co-simulated.
 from __future__ import annotations
 
 import dataclasses
-import math
 import os
 import time
 from concurrent.futures import ProcessPoolExecutor
@@ -247,7 +246,7 @@ def _figures(out: Path, schedules, by: dict, summary: dict) -> None:
         if d is None:
             continue
         h = (d["t"] - d["t"][0]) / 3600.0
-        kw = dict(color=COLORS[p], label=by[(s, p)]["metrics"]["label"])
+        kw = {"color": COLORS[p], "label": by[(s, p)]["metrics"]["label"]}
         ax[0].plot(h, d["soc"], **kw)
         ax[1].plot(h, plots.degc(d["T"]), **kw)
     ax[0].axhline(_usage(s).soc_departure, color="k", ls=":", lw=1)
@@ -265,7 +264,7 @@ def _figures(out: Path, schedules, by: dict, summary: dict) -> None:
         if not plugs:
             continue
         day = np.array([e["t_plug_s"] / 86400.0 for e in plugs])
-        kw = dict(color=["tab:purple", "tab:red"][k % 2], marker=".", label=names[k])
+        kw = {"color": ["tab:purple", "tab:red"][k % 2], "marker": ".", "label": names[k]}
         ax[0, 0].plot(day, [(e["t_depart_s"] - e["t_start_s"]) / 60.0 for e in plugs], **kw)
         ax[0, 1].plot(day, [e["I_A"] / NOMINAL.one_C_A for e in plugs], **kw)
         ax[1, 0].plot(day, [e["duration_s"] / 60.0 for e in plugs], **kw)
@@ -299,12 +298,12 @@ def _report(out: Path, schedules, summary: dict) -> None:
         acc = block["acceptance"]
         red = ", ".join(f"{block[p]['label']} {v:.1f} %" for p, v in acc["fade_reduction_vs_plug_in_pct"].items())
         text = [comparison_table(block, PROTOCOLS, extra=(("departures missed", "departures_missed", "{:.0f}"),)), "",
-                f"Health-aware charger: fades {red} less per year than CC-CV started at plug-in (goal "
+                (f"Health-aware charger: fades {red} less per year than CC-CV started at plug-in (goal "
                 f">= {acc['goal_pct']:.0f} %); {acc['departures']} departures, {acc['departures_missed']} below "
                 f"the wanted SOC {acc['soc_target']} - {DEPARTURE_TOL} (lowest {acc['soc_departure_min']:.4f}); "
                 f"T max while charging {acc['T_max_charge_K'] - 273.15:.1f} C (limit {acc['T_limit_K'] - 273.15:.0f} C), "
                 f"V_t max {acc['V_max_charge_V']:.3f} V (limit {acc['V_limit_V']:.2f} V): "
-                f"{'met' if acc['met'] else 'NOT met'}."]
+                f"{'met' if acc['met'] else 'NOT met'}.")]
         hp = block["health_aware_plans"]
         if hp:
             f, l_ = hp["first"], hp["last"]
@@ -314,8 +313,8 @@ def _report(out: Path, schedules, summary: dict) -> None:
                         f"{f['duration_min']:.1f} / {l_['duration_min']:.1f} min.")
         sections.append((name, "\n".join(text)))
     ha = summary["health_adaptation"]
-    rows = ["| cell age [years] | q_hat | R_hat / R0 | arrival SOC | start before departure [min] | current [C] | "
-            "coolant [C] | charge [min] | predicted fade [%/day] | predicted R rise [%/day] |", "|" + "---|" * 10]
+    rows = [("| cell age [years] | q_hat | R_hat / R0 | arrival SOC | start before departure [min] | current [C] | "
+            "coolant [C] | charge [min] | predicted fade [%/day] | predicted R rise [%/day] |"), "|" + "---|" * 10]
     for p in ha["points"]:
         rows.append(f"| {p['years']:g} | {p['q_hat']:.3f} | {p['R_hat_rel']:.3f} | {p['soc_arrival']:.3f} | "
                     f"{p['start_before_departure_min']:.1f} | {p['current_C']:.2f} | {p['coolant_C']:.0f} | "

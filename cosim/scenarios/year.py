@@ -55,8 +55,8 @@ DOD = SOC_R - SOC_0
 DAY_S = 86400.0
 YEAR_DAYS = 365.0
 #: the paper's four protocols (summary keys, figures)
-PROTOCOLS = {"cccv_0.5C": dict(mode1="cccv", c_rate=0.5), "cccv_1C": dict(mode1="cccv", c_rate=1.0),
-             "cccv_2C": dict(mode1="cccv", c_rate=2.0), "optimal": dict(mode1="lq")}
+PROTOCOLS = {"cccv_0.5C": {"mode1": "cccv", "c_rate": 0.5}, "cccv_1C": {"mode1": "cccv", "c_rate": 1.0},
+             "cccv_2C": {"mode1": "cccv", "c_rate": 2.0}, "optimal": {"mode1": "lq"}}
 #: the CC-CV family of the Pareto figure [C]
 FAMILY = (0.25, 0.5, 0.75, 1.0, 1.5, 2.0, 2.5, 3.0)
 QUICK_FAMILY = (0.5, 1.0, 2.0, 3.0)
@@ -169,7 +169,7 @@ def run(out: Path, quick: bool = False, days: float | None = None, rep_days: flo
     days = days if days is not None else (14.0 if quick else YEAR_DAYS)
     rep_days = 7.0 if rep_days is None else rep_days
     protocols = compared_protocols(quick)
-    n_rep = int(math.ceil(days / rep_days))
+    n_rep = math.ceil(days / rep_days)
     keep = tuple(sorted({0, n_rep // 2, n_rep - 1}))
     workers = workers or min(len(protocols), os.cpu_count() or 1)
     t0 = time.perf_counter()
@@ -269,12 +269,14 @@ def _figures(out: Path, results: dict, summary: dict) -> None:
     fig, ax = plots.panels(3, title="CC-CV vs LQ optimal vs health-aware over the year (Fig. 7)", sharex=False)
     for p in shown:
         res = results[p]
-        kw = dict(color=_color(p), label=_label(results, p))
+        kw = {"color": _color(p), "label": _label(results, p)}
         months = np.arange(1, len(res["charge_time_065_090_s"]) + 1)
         ax[0].plot(months, np.array(res["charge_time_065_090_s"]) / 60.0, marker="o", **kw)
-        rows = res["rows"]
-        ax[1].plot(rows[:, 0], (1.0 - rows[:, 2]) * 100.0, **kw)
-        ax[2].plot(rows[:, 0], (rows[:, 3] - 1.0) * 100.0, **kw)
+        rows = res["rows"][:-1]
+        # q, r are at the end of the stretch each co-simulated cycle represents
+        day_end = np.concatenate([[0.0], rows[:, 0] + rows[:, 8] * rows[:, 6] / DAY_S])
+        ax[1].plot(day_end, np.concatenate([[0.0], (1.0 - rows[:, 2]) * 100.0]), **kw)
+        ax[2].plot(day_end, np.concatenate([[0.0], (rows[:, 3] - 1.0) * 100.0]), **kw)
     ax[0].set_xlabel("month")
     ax[0].set_ylabel("t(SOC 0.65->0.9) [min]")
     ax[0].legend(fontsize=7, loc="center left", bbox_to_anchor=(1.01, 0.5))
@@ -319,10 +321,10 @@ def _report(out: Path, summary: dict, results: dict, check: dict | None) -> None
     st = summary["settings"]
     order = [p for p in st["protocols"]]
     text = [body, "",
-            f"{st['days']:g} days at {st['ambient_K'] - 273.15:.0f} C ambient, SOC {st['soc_0']} -> {st['soc_r']} "
+            (f"{st['days']:g} days at {st['ambient_K'] - 273.15:.0f} C ambient, SOC {st['soc_0']} -> {st['soc_r']} "
             f"and back with the drive-cycle discharge (usage schedule `{st['usage']}`); one co-simulated cycle "
             f"every {st['rep_days']:g} days, aging carried across the cycles in between. Truth: {st['truth']}. "
-            f"Wall time {summary['year_study_s']:.1f} s for {len(order)} protocols.",
+            f"Wall time {summary['year_study_s']:.1f} s for {len(order)} protocols."),
             "", "![year](fig7_year.png)", "", "![optimal](fig5_optimal_current.png)"]
     sections = [("Result", "\n".join(text))]
     par = summary["pareto"]
@@ -355,8 +357,8 @@ def _report(out: Path, summary: dict, results: dict, check: dict | None) -> None
         sections.append(("Representative cycles vs every cycle (one month)", check["text"]))
     fade = ", ".join(f"{k} {v}" for k, v in paper["capacity_fade_pct"].items())
     rise = ", ".join(f"{k} {v}" for k, v in paper["resistance_rise_pct"].items())
-    sections.append(("Paper", f"Capacity fade [%]: {fade}. Resistance rise [%]: {rise}. "
-                              f"Charge time: {paper['charge_time']}."))
+    sections.append(("Paper", (f"Capacity fade [%]: {fade}. Resistance rise [%]: {rise}. "
+                              f"Charge time: {paper['charge_time']}.")))
     write_report(out, "One year of cycling: CC-CV vs optimal vs health-aware charging", sections)
 
 
