@@ -309,3 +309,10 @@ def test_continuous_plan_is_per_efc_and_respects_the_charge_window():
     assert slow.duration_s <= 3600.0
     none = ch.plan(0.0, mk(60.0), (0.6, 0.0, model.theta0, model.R0), 308.15)
     assert not none.feasible and math.isnan(none.cost)  # the fastest, flagged infeasible
+
+
+def test_full_resolution_is_an_option_of_the_year_study(tmp_path, capsys):
+    from cosim import cli
+
+    assert cli.main(["run", "charge", "--full-resolution", "--out", str(tmp_path)]) == 2
+    assert "--full-resolution is an option of the year study" in capsys.readouterr().err

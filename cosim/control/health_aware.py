@@ -76,6 +76,8 @@ __all__ = ["ChargePlan", "HealthAwareCharger"]
 DAY = 86400.0
 #: length of the pieces a predicted charge is cut into for the calendar law [s]
 CHARGE_PIECE_S = 120.0
+#: polling period after the predicted end of a charge [s]
+POLL_S = 30.0
 
 
 @dataclass(frozen=True)
@@ -121,6 +123,7 @@ class HealthAwareCharger(SessionCharger):
             self.label = "health-aware (no coolant)"
         self.plan_now: ChargePlan | None = None
         self.charging = False
+        self.t_end_pred = math.inf
 
     def make_stack(self, seed: BmsSeed, name: str = "charger"):
         return cccv_stack(self.model, seed, name)
@@ -267,17 +270,25 @@ class HealthAwareCharger(SessionCharger):
                          "Q_cyc": self.health.Q_cyc, "r_counter": self.health.resistance_rise,
                          "ambient_K": s.ambient_K(t), "t_depart_s": s.t_depart_s})
         if p.t_start_s <= t + 1e-9:
-            self._start(t, ctrl, p.I_A, p.coolant_K)
-            return t + self.replan_s
+            self._start(t, ctrl, p.I_A, p.coolant_K, p.duration_s)
+            return self._next_check(t)
         # wait: plan again once, replan_s before the start, from the state then
         pre = p.t_start_s - self.replan_s
         return pre if pre > t + self.replan_s else p.t_start_s
 
-    def _start(self, t, ctrl, I, coolant):
+    def _start(self, t, ctrl, I, coolant, duration_s):
         self.charging = True
         self.cooling = coolant < self.session.ambient_K(t) - 1e-9
         self.I_now = I
+        self.t_end_pred = t + duration_s
         self._arm(ctrl, self.session, I, coolant)
+
+    def _next_check(self, t: float) -> float:
+        """The next wake-up while charging: every replan_s, and from the predicted end of
+        the charge every POLL_S (the coolant goes back to the ambient once it is done)."""
+        if t >= self.t_end_pred:
+            return t + POLL_S
+        return min(t + self.replan_s, self.t_end_pred + POLL_S)
 
     def wake(self, t, ctrl):
         s = self.session
@@ -286,16 +297,16 @@ class HealthAwareCharger(SessionCharger):
         if not self.charging:
             p = self.plan_now
             if p is not None and t >= p.t_start_s - 1.0:  # the planned start: go
-                self._start(t, ctrl, p.I_A, p.coolant_K)
-                return t + self.replan_s
+                self._start(t, ctrl, p.I_A, p.coolant_K, p.duration_s)
+                return self._next_check(t)
             return self._plan_and_maybe_start(t, ctrl, ctrl.observer.T_hat)
         m1 = ctrl.mode1
         if m1.done:  # charged: the coolant back to the ambient
             self.cooling = False
             ctrl.T_inf_nominal = s.ambient_K(t)
             return None
-        if s.t_depart_s is None:
-            return t + self.replan_s
+        if s.t_depart_s is None or t >= self.t_end_pred:
+            return self._next_check(t)
         soc, v_c, theta, R = ctrl.estimates
         left = s.t_depart_s - t - self.margin_s / 2.0
         for I in [x for x in self._levels(s) if x >= self.I_now - 1e-9]:
@@ -308,7 +319,8 @@ class HealthAwareCharger(SessionCharger):
             self.I_now = I
             m1.I_star = power_limited_current(self.model, I, s.power_limit_W)
             self.log[-1]["raised_to_A"] = I
-        return t + self.replan_s
+            self.t_end_pred = t + pred.duration_s
+        return self._next_check(t)
 
     def depart(self, t, ctrl):
         self.charging = False
