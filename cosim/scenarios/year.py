@@ -285,6 +285,23 @@ def _figures(out: Path, results: dict, summary: dict) -> None:
     ax[2].set_xlabel("day")
     plots.save(fig, out / "fig7_year.png")
 
+    plans = {p: results[p]["plans"] for p in HEALTH_AWARE if p in results and results[p]["plans"]}
+    if plans:
+        fig, ax = plots.panels(3, title="Health-aware charger in continuous cycling: its plan at every "
+                                        "co-simulated plug-in", sharex=True)
+        for p, log in plans.items():
+            kw = {"color": _color(p), "marker": ".", "label": _label(results, p)}
+            day = np.array([e["t_plug_s"] for e in log]) / DAY_S
+            ax[0].plot(day, [e["I_A"] / NOMINAL.one_C_A for e in log], **kw)
+            ax[1].plot(day, [e["duration_s"] / 60.0 for e in log], **kw)
+            ax[2].plot(day, [100.0 * (1.0 - NOMINAL.theta0 / e["theta_hat"]) for e in log], **kw)
+        ax[0].set_ylabel("planned current [C]")
+        ax[1].set_ylabel("predicted charge [min]")
+        ax[2].set_ylabel("estimated capacity\nloss [%]")
+        ax[2].set_xlabel("day")
+        ax[0].legend(fontsize=8, loc="lower left")
+        plots.save(fig, out / "fig_health_aware_year.png")
+
     par = summary["pareto"]
     fig, ax = plots.plt.subplots(figsize=(7.5, 4.6))
     fam = list(par["cccv"])
@@ -337,7 +354,18 @@ def _report(out: Path, summary: dict, results: dict, check: dict | None) -> None
                     f"{e['charge_065_090_s'] / 60:.1f} min; the CC-CV curve there: "
                     f"{e['curve_fade_per_1000_efc_pct']:.3f} % ({e['below_curve_pct']:+.1f} % below it: "
                     f"{'on or beyond' if e['on_or_beyond_curve'] else 'above'} the curve).")
-    fair += ["", "![pareto](fig_pareto.png)"]
+    for p in HEALTH_AWARE:
+        log = results.get(p, {}).get("plans") or []
+        if log:
+            first, last = log[0], log[-1]
+            fair.append(f"- {summary[p]['label']} over the year: planned current {first['I_A'] / NOMINAL.one_C_A:.2f}C "
+                        f"-> {last['I_A'] / NOMINAL.one_C_A:.2f}C, coolant {first['coolant_K'] - 273.15:.0f} -> "
+                        f"{last['coolant_K'] - 273.15:.0f} C, predicted charge {first['duration_s'] / 60:.1f} -> "
+                        f"{last['duration_s'] / 60:.1f} min, with its capacity estimate "
+                        f"{100 * (1 - NOMINAL.theta0 / first['theta_hat']):.1f} -> "
+                        f"{100 * (1 - NOMINAL.theta0 / last['theta_hat']):.1f} % lost and its calendar counter "
+                        f"{100 * first['Q_cal']:.2f} -> {100 * last['Q_cal']:.2f} %.")
+    fair += ["", "![pareto](fig_pareto.png)", "", "![health-aware](fig_health_aware_year.png)"]
     sections.append(("Fair comparison: per equivalent full cycle, calendar and cycle parts", "\n".join(fair)))
     fr = summary.get("full_resolution")
     if fr:
