@@ -210,7 +210,7 @@ def _figures(out: Path, schedules, by: dict, summary: dict) -> None:
 
             t_end = rows[:, F.index("t_start_s")] + rows[:, F.index("copies")] * (
                 rows[:, F.index("t_end_s")] - rows[:, F.index("t_start_s")])
-            days = np.concatenate([[0.0], t_end / 86400.0 - t_end[0] / 86400.0 + 1.0])
+            days = np.concatenate([[0.0], (t_end - rows[0, F.index("t_start_s")]) / 86400.0])
             fade = np.concatenate([[0.0], 100.0 * (1.0 - rows[:, F.index("q")])])
             a.plot(days, fade, color=COLORS[p], label=by[(s, p)]["metrics"]["label"])
         a.set_title(names[k], fontsize=10)
@@ -240,7 +240,7 @@ def _figures(out: Path, schedules, by: dict, summary: dict) -> None:
 
     # one day: SOC and cell temperature
     s = schedules[-1]
-    fig, ax = plots.panels(2, title=f"One day of {names[-1]} (day 2), hours from the departure")
+    fig, ax = plots.panels(2, title=f"One day of {names[-1]} (day 2), hours from the departure", width=9.0)
     for p in PROTOCOLS:
         d = by[(s, p)]["day"]
         if d is None:
@@ -250,11 +250,12 @@ def _figures(out: Path, schedules, by: dict, summary: dict) -> None:
         ax[0].plot(h, d["soc"], **kw)
         ax[1].plot(h, plots.degc(d["T"]), **kw)
     ax[0].axhline(_usage(s).soc_departure, color="k", ls=":", lw=1)
-    ax[0].text(0.2, _usage(s).soc_departure + 0.01, "SOC wanted at departure", fontsize=7)
+    ax[0].text(12.0, _usage(s).soc_departure + 0.012, "SOC wanted at departure", fontsize=7, ha="center")
+    ax[0].set_ylim(top=_usage(s).soc_departure + 0.06)
     ax[0].set_ylabel("SOC [1]")
     ax[1].set_ylabel("cell temperature [C]")
     ax[1].set_xlabel("time since departure [h]")
-    ax[0].legend(fontsize=7, loc="lower left", ncol=2)
+    ax[0].legend(fontsize=7, loc="center left", bbox_to_anchor=(1.01, 0.5))
     plots.save(fig, out / "fig_usage_day.png")
 
     # the health-aware plans over the year and for older cells
