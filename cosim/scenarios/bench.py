@@ -392,13 +392,19 @@ class Bench:
         self.system.close()
 
 
+def _mean_current(profile) -> float:
+    """Mean discharge current of a drive profile [A] (power profiles: at the nominal cell's
+    OCV at SOC 0.5, the charger's estimate)."""
+    m = profile.mean_value
+    return m if profile.kind != "power" else m / float(NOMINAL.ocv(0.5))
+
+
 def _session(usage: Usage, charger, t_plug: float, t_depart: float | None, target: float, T_cell: float,
              dod: float) -> ChargeSession:
     drive = usage.drives[0]
     nxt = 0.0
     if usage.continuous:
-        mean = drive.profile.mean_value if drive.profile.kind != "power" else drive.profile.mean_value / 3.3
-        nxt = (target - drive.soc_end) * NOMINAL.capacity_C / max(mean, 1e-9)
+        nxt = (target - drive.soc_end) * NOMINAL.capacity_C / max(_mean_current(drive.profile), 1e-9)
     return ChargeSession(t_plug_s=t_plug, t_depart_s=t_depart, soc_target=target,
                          power_limit_W=usage.power_limit_W, coolant_min_K=usage.coolant_floor(t_plug),
                          ambient_K=usage.ambient, T_cell_K=T_cell, dod=dod, max_charge_s=usage.max_charge_s,
@@ -410,7 +416,7 @@ def _drive_dod(usage: Usage) -> float:
     if usage.continuous:
         return usage.soc_departure - d.soc_end
     p = d.profile
-    Ah = (p.mean_value if p.kind != "power" else p.mean_value / 3.3) * d.duration_s / 3600.0
+    Ah = _mean_current(p) * d.duration_s / 3600.0
     return min(1.0, Ah / NOMINAL.capacity_Ah)
 
 
