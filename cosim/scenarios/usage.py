@@ -29,7 +29,8 @@ from .. import plots
 from ..cell import NOMINAL
 from ..control.cellmodel import CellModel
 from .aging_metrics import DEPARTURE_TOL, comparison_table, metrics
-from .bench import BlastTruth, run_usage
+from . import bench
+from .bench import BlastTruth
 from .report import write_report, write_summary, write_table
 from .schedule import Usage, builtin, load_usage
 
@@ -76,7 +77,7 @@ def run_one(schedule: str, protocol: str, days: float, rep_days: float | None) -
     model = controller_model(usage)
     ch = make_charger(protocol, model)
     keep = (1,) if days >= 2 else (0,)
-    res = run_usage(usage, ch, BlastTruth(), days, rep_days=rep_days, keep_chunks=keep, keep_profiles=keep)
+    res = bench.run_usage(usage, ch, BlastTruth(), days, rep_days=rep_days, keep_chunks=keep, keep_profiles=keep)
     m = metrics(res)
     m["protocol"] = protocol
     m["schedule"] = usage.name

@@ -145,7 +145,7 @@ def _run_one(args):
     return run_protocol(*args)
 
 
-SUMMARY_KEYS = ("label", "capacity_fade_pct", "resistance_rise_pct", "charge_time_065_090_s", "cycles",
+SUMMARY_KEYS = ("label", "capacity_fade_pct", "capacity_fade_per_year_pct", "resistance_rise_pct", "charge_time_065_090_s", "cycles",
                 "capacity_fade_per_1000_cycles_pct", "cycles_simulated", "false_alarms", "T_max_K",
                 "efc", "capacity_fade_per_efc_pct", "capacity_fade_per_1000_efc_pct", "fade_calendar_pct",
                 "fade_cycle_pct", "fade_break_in_pct", "rise_calendar_pct", "rise_cycle_pct", "charge_s_mean",
@@ -303,23 +303,38 @@ def _figures(out: Path, results: dict, summary: dict) -> None:
         plots.save(fig, out / "fig_health_aware_year.png")
 
     par = summary["pareto"]
-    fig, ax = plots.plt.subplots(figsize=(7.5, 4.6))
     fam = list(par["cccv"])
-    xs = [par["cccv"][p][0] / 60.0 for p in fam]
-    ys = [par["cccv"][p][1] for p in fam]
-    ax.plot(xs, ys, "-o", color="tab:blue", label="CC-CV family")
-    for p, x_, y_ in zip(fam, xs, ys):
-        ax.annotate(_label(results, p).replace("CC-CV ", ""), (x_, y_), textcoords="offset points",
-                    xytext=(6, 4), fontsize=8, color="tab:blue")
-    marks = {"optimal": "s", "health_aware": "*", "health_aware_no_coolant": "D"}
-    for p, mk in marks.items():
-        if p in par:
-            ax.plot(par[p]["charge_065_090_s"] / 60.0, par[p]["fade_per_1000_efc_pct"], mk, ms=11 if mk == "*" else 8,
-                    color=_color(p), label=_label(results, p), linestyle="none")
-    ax.set_xlabel("charge time SOC 0.65 -> 0.9 [min] (mean over the year)")
-    ax.set_ylabel("capacity fade per 1000 EFC [%]")
-    ax.set_title("Continuous cycling at 35 C: fade per equivalent full cycle vs charge time", fontsize=10)
-    ax.legend(fontsize=8, loc="upper left")
+    xs = np.array([par["cccv"][p][0] / 60.0 for p in fam])
+    ys = np.array([par["cccv"][p][1] for p in fam])
+    fig, axes = plots.plt.subplots(1, 2, figsize=(11.0, 4.6))
+    marks = {"optimal": ("s", 8, 3), "health_aware_no_coolant": ("D", 7, 4), "health_aware": ("*", 13, 5)}
+    for k, ax in enumerate(axes):
+        ax.plot(xs, ys, "-o", color="tab:blue", label="CC-CV family", zorder=2)
+        for p, x_, y_ in zip(fam, xs, ys):
+            if k == 0 or x_ < 16.0:
+                ax.annotate(_label(results, p).replace("CC-CV ", ""), (x_, y_), textcoords="offset points",
+                            xytext=(6, -12 if k else 4), fontsize=8, color="tab:blue")
+        for p, (mk, ms, z) in marks.items():
+            if p in par:  # the no-coolant one hollow: it may sit on a CC-CV point
+                hollow = p == "health_aware_no_coolant"
+                ax.plot(par[p]["charge_065_090_s"] / 60.0, par[p]["fade_per_1000_efc_pct"], mk, ms=ms,
+                        color=_color(p), label=_label(results, p), linestyle="none", zorder=z,
+                        markeredgecolor=_color(p) if hollow else "k", markeredgewidth=1.5 if hollow else 0.5,
+                        markerfacecolor="none" if hollow else _color(p))
+        ax.set_xlabel("charge time SOC 0.65 -> 0.9 [min] (mean over the year)")
+        ax.set_ylabel("capacity fade per 1000 EFC [%]")
+    axes[0].set_xscale("log")
+    axes[0].set_xticks([5, 10, 20, 50])
+    axes[0].xaxis.set_major_formatter(plots.matplotlib.ticker.ScalarFormatter())
+    axes[0].xaxis.set_minor_formatter(plots.matplotlib.ticker.NullFormatter())
+    axes[0].set_title("CC-CV 0.25C .. 3C, LQ, health-aware", fontsize=10)
+    fast = xs < 16.0
+    axes[1].set_xlim(0.8 * xs[fast].min() if fast.any() else None, 16.0)
+    axes[1].set_ylim(0.97 * min(ys.min(), *(par[p]["fade_per_1000_efc_pct"] for p in marks if p in par)),
+                     1.03 * ys[fast].max() if fast.any() else None)
+    axes[1].set_title("the fast end (zoom)", fontsize=10)
+    axes[0].legend(fontsize=8, loc="upper left")
+    fig.suptitle("Continuous cycling at 35 C: fade per equivalent full cycle against charge time", fontsize=11)
     plots.save(fig, out / "fig_pareto.png")
 
 
