@@ -27,8 +27,14 @@ the charge starts:
    in continuous cycling to the end of the next drive), integrated from the charger's
    own aging counters (:class:`~cosim.aging.surrogate.HealthState`): the calendar law
    over the SOC and temperature history (idle at the arrival SOC, the predicted charge,
-   idle at the target), the break-in and cycle laws with the window's stressors.
-   The cheapest feasible candidate wins; if none reaches the target in time, the fastest.
+   idle at the target), the break-in and cycle laws with the window's stressors; in
+   continuous cycling per EFC of the cycle. The cheapest feasible candidate wins; if
+   none reaches the target in time, the fastest, at once.
+
+The interim SOC is the arrival SOC, held until the start: the plan has one charge per
+plug-in (under the fitted calendar law the rate rises with SOC at every temperature,
+``tests/test_aging_surrogate.py``, so with one departure per plug-in a charge split in
+two, early to an interim SOC and the rest later, costs more than the later one alone).
 
 Execution: the stack (:func:`~cosim.control.session.cccv_stack`: estimator, fault
 observer, decision maker, Mode 2, and the CC-CV Mode 1 with its CurrentLimiter) is armed

@@ -106,9 +106,10 @@ def _cell(s: dict, key, fmt: str) -> str:
     return fmt.format(*vals)
 
 
-def comparison_table(summaries: dict, order, extra=()) -> str:
-    """Markdown table of the fair comparison for the protocols in ``order``."""
-    cols = list(TABLE) + list(extra)
+def comparison_table(summaries: dict, order, extra=(), skip=()) -> str:
+    """Markdown table of the fair comparison for the protocols in ``order`` (columns of
+    :data:`TABLE` whose key is in ``skip`` left out, ``extra`` columns added)."""
+    cols = [c for c in TABLE if c[1] not in skip] + list(extra)
     lines = ["| charger | " + " | ".join(c[0] for c in cols) + " |", "|" + "---|" * (len(cols) + 1)]
     for p in order:
         s = summaries[p]

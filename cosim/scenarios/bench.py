@@ -38,6 +38,7 @@ import math
 from abc import ABC, abstractmethod
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from typing import ClassVar
 
 import numpy as np
 
@@ -76,7 +77,7 @@ class UsageDriver(Block):
 
     inputs = ("I_cmd", "SOC", "V_t")
     outputs = ("I", "cycle_end")
-    units = {"I_cmd": "A", "SOC": "1", "V_t": "V", "I": "A", "cycle_end": "1"}
+    units: ClassVar[dict[str, str]] = {"I_cmd": "A", "SOC": "1", "V_t": "V", "I": "A", "cycle_end": "1"}
     feedthrough = True
     initial_outputs = (0.0, 0.0)
 

@@ -28,8 +28,8 @@ import numpy as np
 from .. import plots
 from ..cell import NOMINAL
 from ..control.cellmodel import CellModel
-from .aging_metrics import DEPARTURE_TOL, comparison_table, metrics
 from . import bench
+from .aging_metrics import DEPARTURE_TOL, comparison_table, metrics
 from .bench import BlastTruth
 from .report import write_report, write_summary, write_table
 from .schedule import Usage, builtin, load_usage
@@ -299,7 +299,11 @@ def _report(out: Path, schedules, summary: dict) -> None:
         block = summary[name]
         acc = block["acceptance"]
         red = ", ".join(f"{block[p]['label']} {v:.1f} %" for p, v in acc["fade_reduction_vs_plug_in_pct"].items())
-        text = [comparison_table(block, PROTOCOLS, extra=(("departures missed", "departures_missed", "{:.0f}"),)), "",
+        # (t(0.65->0.9) is left out: a charge that stops at the target 0.9 spans it only
+        # when the estimate stops it above the plant's 0.9)
+        table = comparison_table(block, PROTOCOLS, extra=(("departures missed", "departures_missed", "{:.0f}"),),
+                                 skip=("charge_065_090_s_mean",))
+        text = [table, "",
                 (f"Health-aware charger: fades {red} less per year than CC-CV started at plug-in (goal "
                 f">= {acc['goal_pct']:.0f} %); {acc['departures']} departures, {acc['departures_missed']} below "
                 f"the wanted SOC {acc['soc_target']} - {DEPARTURE_TOL} (lowest {acc['soc_departure_min']:.4f}); "
