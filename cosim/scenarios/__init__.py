@@ -17,6 +17,7 @@ _MODULES = {
     "aging-fit": "aging_fit",
     "year": "year",
     "year-check": "year",
+    "usage": "usage",
     "uncertainty": "uncertainty",
     "observer": "faults",
     "fault-case-1": "faults",
@@ -29,10 +30,11 @@ _MODULES = {
 
 
 def _runner(name: str) -> Callable[..., dict]:
-    def run(out: Path, quick: bool = False) -> dict:
+    def run(out: Path, quick: bool = False, **options) -> dict:
+        """``options``: the study's own keywords (``full_resolution`` for ``year``)."""
         module = importlib.import_module(f"{__name__}.{_MODULES[name]}")
         fn = getattr(module, "run_" + name.replace("-", "_"), None) or module.run
-        return fn(Path(out), quick=quick)
+        return fn(Path(out), quick=quick, **options)
 
     run.__name__ = f"run_{name}"
     return run
