@@ -45,6 +45,7 @@ STUDY_EXTRAS = {
     "year": ("aging",),
     "year-check": ("aging",),
     "uncertainty": ("aging",),
+    "usage": ("aging",),
     "foreign-plants": ("export", "pybamm"),
     "aging-pybamm": ("pybamm", "aging"),
 }

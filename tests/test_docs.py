@@ -40,7 +40,7 @@ def lit(text: str) -> str:
 
 #: README phrase -> (study values it shows, format of each). The regex groups are the
 #: README's numbers, in the order of the values.
-PROTOCOLS = {"CC-CV 0.5C": "cccv_0.5C", "CC-CV 1C": "cccv_1C", "CC-CV 2C": "cccv_2C", "optimal (LQ)": "optimal"}
+PROTOCOLS = {"CC-CV 0.5C": "cccv_0.5C", "CC-CV 1C": "cccv_1C", "CC-CV 2C": "cccv_2C", "LQ optimal": "optimal"}
 NUM = r"(-?[\d.]+)"
 
 
@@ -53,18 +53,18 @@ def _checks():
     checks = [
         (r"the charger ends the charge at t = (\d+) s", [ch["charge_time_s"]], [".0f"]),
         (r"the plant's true SOC\s+is then " + NUM + ",", [ch["soc_end"]], [".4f"]),
-        (r"Over one month this differs from\s+co-simulating every cycle by " + NUM + " percentage points",
+        (r"Over one month the representative cycles differ from co-simulating\s+every cycle by at most "
+         + NUM + " percentage points",
          [max(abs(v["fade_difference_pp"]) for v in yc.values() if isinstance(v, dict)
-              and "fade_difference_pp" in v)], [".2f"]),
-        (r"its fade \(" + NUM + r" %\) is below the 2C protocol's", [yr["optimal"]["capacity_fade_pct"]], [".1f"]),
-        (r"more cycles \((\d+) vs (\d+) for 0\.5C\)", [yr["optimal"]["cycles"], yr["cccv_0.5C"]["cycles"]],
-         ["d", "d"]),
-        (r"Per 1000 cycles the optimal charger fades " + NUM + r" % against " + NUM + r" % \(0\.5C\) and\s+"
-         + NUM + r" % \(1C\), " + NUM + r" % \(2C\)",
-         [yr[p]["capacity_fade_per_1000_cycles_pct"] for p in ("optimal", "cccv_0.5C", "cccv_1C", "cccv_2C")],
-         [".2f"] * 4),
-        (r"\(0\.5C: \+" + NUM + r" %, 2C: \+" + NUM + r" %\)",
-         [yr["cccv_0.5C"]["resistance_rise_pct"], yr["cccv_2C"]["resistance_rise_pct"]], [".1f"] * 2),
+              and "fade_difference_pp" in v)], [".3f"]),
+        (r"fade " + " / ".join([NUM] * 4) + r" %, within\s+" + NUM + r" percentage points of the representative",
+         [*(yr["full_resolution"][p]["capacity_fade_pct"] for p in ("cccv_0.5C", "cccv_1C", "cccv_2C", "optimal")),
+          yr["full_resolution"]["max_abs_fade_difference_pp"]], [".3f"] * 4 + [".3f"]),
+        (r"\(0\.5C: \+" + NUM + r" %, 3C: " + NUM + r" %\)",
+         [yr["cccv_0.5C"]["resistance_rise_pct"], yr["cccv_3C"]["resistance_rise_pct"]], [".1f"] * 2),
+        (r"fade per 1000 EFC falls from " + NUM + r" % \(0\.25C\) to " + NUM + r" % \(3C\)",
+         [yr["cccv_0.25C"]["capacity_fade_per_1000_efc_pct"], yr["cccv_3C"]["capacity_fade_per_1000_efc_pct"]],
+         [".2f"] * 2),
         (r"\(`uncertainty`: " + NUM + r" % spread of the charge time over R1\*C1\s+x 0\.8-1\.2, " + NUM
          + r" % over theta", [un["R1C1"]["charge_time_spread_pct"], un["theta"]["charge_time_spread_pct"]],
          [".1f"] * 2),
@@ -86,6 +86,17 @@ def _checks():
         checks.append((r"\| " + lit(label) + r" \| " + r" \| ".join([NUM] * 4) + r" \| (\d+) / (\d+) \| (\d+) \|",
                        [p["capacity_fade_pct"], None, p["resistance_rise_pct"], None, months[0], months[-1],
                         p["cycles"]], [".2f", None, ".2f", None, ".0f", ".0f", "d"]))
+    fair = {"CC-CV 0.25C": "cccv_0.25C", "CC-CV 1C": "cccv_1C", "CC-CV 2C": "cccv_2C", "CC-CV 3C": "cccv_3C",
+            "LQ optimal": "optimal", "health-aware": "health_aware",
+            "health-aware without the coolant": "health_aware_no_coolant"}
+    for label, key in fair.items():
+        p = yr[key]
+        checks.append((r"\| " + lit(label) + r" \| " + NUM + r" \| " + NUM + r" \| " + " / ".join([NUM] * 3)
+                       + r" \| " + NUM + r" \| (\d+) \| " + NUM + r" \|",
+                       [p["capacity_fade_pct"], p["capacity_fade_per_1000_efc_pct"], p["fade_calendar_pct"],
+                        p["fade_cycle_pct"], p["fade_break_in_pct"], p["resistance_rise_pct"], p["efc"],
+                        p["charge_065_090_s_mean"] / 60],
+                       [".2f", ".3f", ".2f", ".2f", ".2f", ".2f", "d", ".1f"]))
     fp = summary("foreign-plants")["plants"]
     names = {"ecm2rc": "2-RC LFP (issue 11)", "pybamm_lfp": "PyBaMM SPMe LFP", "nmc811": "NMC811 2-RC ECM",
              "lfp_hyst": "LFP 2-RC ECM with hysteresis", "lco_pouch": "LCO pouch, C, Model Exchange"}

@@ -265,7 +265,7 @@ def test_run_help_names_the_extras():
                           env=dict(os.environ, PYTHONPATH=str(REPO), COLUMNS="200"), check=False)
     assert proc.returncode == 0
     text = proc.stdout
-    for study in ("aging-fit", "year", "year-check", "uncertainty"):
+    for study in ("aging-fit", "year", "year-check", "uncertainty", "usage"):
         assert any(line.split()[:1] == [study] and "[needs aging]" in line for line in text.splitlines()), study
     assert "pip install 'battery-cosim[aging]'" in text and "pip install 'battery-cosim[all]'" in text
     charge = next(line for line in text.splitlines() if line.split()[:1] == ["charge"])
