@@ -99,7 +99,8 @@ class CCCVCharger(Block):
         cmd = self.I_cc if self.I_cc > lo else lo
         if self.phase == PHASE_CC and lo > self.I_cc:
             self.phase = PHASE_CV
-        if self.phase == PHASE_CV and -cmd < self.I_cut:
+        hold = self.limiter.i_hold  # the bound without its trend part (noise can dip that)
+        if self.phase == PHASE_CV and -(hold if hold > self.I_cc else self.I_cc) < self.I_cut:
             self.phase = PHASE_DONE
             return (0.0, self.T_inf_nominal, PHASE_DONE)
         return (cmd, self.T_inf_nominal, self.phase)

@@ -39,11 +39,12 @@ cdef class LQCharger(Typed):
     cdef public double soc_r, dod, replan_period, soc_tol, replan_soc, theta_reslice
     cdef public double T_inf_nominal, I_cut, I_star, theta_lo, theta_hi
     # state
-    cdef public bint done
+    cdef public bint done, _planned
     cdef public GainSlice slice
-    cdef public double t_plan, tf_plan, tau_go, I_lq, _soc_last, _drift
+    cdef public double t_plan, tf_plan, tau_go, I_lq, _offset, _soc_last, _drift
 
     @cython.locals(x1=double, soc_last=double, th=double, sl=GainSlice, tau=double,
+                   replanned=bint, ramp=double,
                    k1=(double, double, double, double), K2=double, i_lq=double,
                    lim=CurrentLimiter, lo=double, cmd=double)
     cpdef double command(self, double t, double I, double V_t, double T, double soc,

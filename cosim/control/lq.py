@@ -40,6 +40,20 @@ Free final time
     errors and model errors do not leave the schedule behind. ``schedule="frozen"`` instead holds the gains of the
     initial horizon, the literal reading of "K1(theta, DOD, SOC_r, T)" in Sec. 3.3.
 
+Re-plans continue from the command in force
+    Between re-plans the law u(x, t_f* - t) follows the plan's deadline: where the SOC
+    estimate runs ahead of the plan (the estimator corrects it towards a steepening
+    OCV, or the model's capacity is off), the current relaxes by some per cent per
+    minute, and a re-plan (a shorter t_f*) would put it back at once: a saw-tooth with
+    the re-plan period (22-34 reversals of the current's direction of change in one
+    charge on an LTO cell, issue 20). So a re-plan does not jump: the difference
+    delta = I_lq(in force) - u(x, tau_new) is added to the new plan's law and ramped
+    to zero over one re-plan period, u + delta (1 - (t - t_plan)/replan_period). If the
+    law drifts at a rate r, the offset at the next re-plan is r x replan_period, which
+    the ramp removes at the same rate: the current stays where the drift took it
+    (no reversal), and follows the new plan exactly where the drift stops. The first
+    plan of a charge starts from its own law (nothing in force).
+
 What the optimum looks like for this cell
     V_c is not in the cost and does not drive SOC, theta or R, so its gain is 0; with
     realistic aging coefficients (theta and R change by ~1e-12 relative per second) the
@@ -651,6 +665,8 @@ class LQCharger(Typed, Block):
         self.tf_plan = 0.0
         self.tau_go = 0.0
         self.I_lq = 0.0
+        self._offset = 0.0  # in-force minus new-plan current at the last re-plan [A]
+        self._planned = False  # a plan of this charge has been made
         self._soc_last = _NAN
         self._drift = 0.0
         self.limiter.reset()
@@ -692,11 +708,14 @@ class LQCharger(Typed, Block):
             if self.slice is None:
                 self.t_plan = -_INF  # first slice of this charge: plan now
             self.slice = sl
+        replanned = False
         if self.schedule == "time_to_go":
             tau = self.tf_plan - (t - self.t_plan)
             if t - self.t_plan >= self.replan_period or tau <= 0.0 < self.tf_plan:
                 # re-plan every replan_period, and at once when the plan has run out
                 # short of the target (tau = 0 would command the terminal-gain current)
+                replanned = self._planned  # a command of this charge is in force
+                self._planned = True
                 tau = self.tf_plan = sl.plan((x1, v_c, theta, R), T)
                 self.t_plan = t
                 self._drift = 0.0
@@ -717,13 +736,25 @@ class LQCharger(Typed, Block):
             # K1 ~ theta alpha1/alpha5 at tau -> 0 amplifies such a mismatch into a
             # current kick, and a re-plan takes it back (chatter on a foreign plant)
             i_lq = -self.I_star
+        if replanned:
+            # continue from the command in force (module docstring)
+            self._offset = self.I_lq - i_lq
+        if self._offset != 0.0:
+            ramp = 1.0 - (t - self.t_plan) / self.replan_period
+            if ramp > 0.0:
+                i_lq += self._offset * ramp
+                if i_lq < -self.I_star:
+                    i_lq = -self.I_star
+            else:
+                self._offset = 0.0
         self.I_lq = i_lq
         lim = self.limiter
         lo = lim.charge_bound(I, V_t, T, soc, v_c, theta, R)
         if lo > i_lq:
             cmd = lo
-            if lim.cv and -lo < self.I_cut:
-                # CV phase tapered to the cut-off: full (on the measured voltage)
+            if lim.cv and -lim.i_hold < self.I_cut:
+                # CV phase tapered to the cut-off: full (on the measured voltage; the
+                # limiter's bound without its trend part, which noise can dip)
                 self.done = True
                 self.tau_go = 0.0
                 return 0.0
