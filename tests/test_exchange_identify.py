@@ -63,6 +63,76 @@ def test_identified_parameters_match_the_plant(identified, name):
     assert abs(ident.hysteresis.M_V) < ident.hysteresis.floor_V
 
 
+@pytest.mark.parametrize("name", ["ecm2rc", "nmc811"])
+def test_every_experiment_stays_inside_the_voltage_window(identified, name):
+    """Issue 20: every current of every experiment passes the cycler's limiter: no
+    measured sample leaves [V_min - 2 mV, V_max + 2 mV] (before it: the coarse CC-CV
+    cycle reached V_max + 132 mV on the LFP variant), and the report states the largest
+    excursion."""
+    ident = identified[name]
+    lo, hi = ident.limits["V_min_V"], ident.limits["V_max_V"]
+    for run in ident.runs.values():
+        assert run.V.max() <= hi + 2e-3 and run.V.min() >= lo - 2e-3, (run.name, run.V.min(), run.V.max())
+    over, under = ident.excursion_V
+    assert over == pytest.approx(max(r.V.max() for r in ident.runs.values()) - hi)
+    assert under == pytest.approx(lo - min(r.V.min() for r in ident.runs.values()))
+    s = ident.summary()
+    assert s["V_over_max_mV"] == pytest.approx(over * 1e3) and s["V_under_min_mV"] == pytest.approx(under * 1e3)
+    report = (Path(ident.cell_path).parent / ident.report_name).read_text()
+    assert f"{max(over, under) * 1e3:+.2f} mV" in report and "Largest excursion" in report
+    # the CV phases end on the measured voltage at the window's edges (within the bound):
+    # the low-rate CC-CV discharge ends at V_min, the charge at V_max
+    run = ident.runs["slow"]
+    for cv, edge in (("slow_dis_cv", lo), ("slow_ch_cv", hi)):
+        a, b = run.span(cv)
+        assert abs(run.V[b] - edge) < 5e-3, (cv, run.V[b], edge)
+
+
+def test_cycler_refuses_a_cv_phase_off_its_window():
+    from cosim.cycler import Cycler, Phase
+
+    cv = Phase("cv", "cv", v_limit=3.6, i_cut=0.01)
+    with pytest.raises(ValueError, match="'cv': a CV phase holds the edge of the voltage window"):
+        Cycler("c", [cv], 298.15)
+    with pytest.raises(ValueError, match=r"'cv': CV at 3\.6 V, but the window is \(2\.5, 4\.2\) V"):
+        Cycler("c", [cv], 298.15, window=(2.5, 4.2))
+    with pytest.raises(ValueError, match="unknown kind 'pulse'"):
+        Cycler("c", [Phase("p", "pulse")], 298.15)
+
+
+def test_cycler_cc_phase_ends_where_the_limiter_binds():
+    """A CC charge into a cell whose voltage rises ever faster (no model, a cell lab's
+    first cycle): the phase ends when the limiter would cut the current - before V_max,
+    and the CV phase after it holds V_max within the bound."""
+    import math
+
+    from cosim.cycler import Cycler, Phase
+
+    R, Q, I = 0.05, 3600.0, -1.0  # Ohm, C, A
+    phases = [Phase("cc", "cc", current=I, v_limit=4.2, max_s=7200.0),
+              Phase("cv", "cv", v_limit=4.2, i_cut=0.02, max_s=7200.0)]
+    cyc = Cycler("c", phases, 298.15, window=(3.0, 4.2))
+    q, V = 0.0, 4.0
+    out = cyc.start(0.0, (V, 298.15, 0.0, 0.0))
+    Vs, Is, ks = [], [], []
+    for k in range(4000):
+        I_now = out[0]
+        q -= I_now  # 1 s steps
+        V = 3.9 + 0.25 * (q / Q) + 1e-3 * math.exp(min(q / (0.02 * Q), 50.0)) - I_now * R
+        out = cyc.step(float(k + 1), 1.0, (V, 298.15, 0.0, 0.0))
+        Vs.append(V)
+        Is.append(out[0])
+        ks.append(out[3])
+        if out[3] < 0:
+            break
+    assert ks[-1] == -1.0  # finished
+    Vs, ks = np.array(Vs), np.array(ks)
+    assert Vs.max() <= 4.2 + 2e-3
+    k_cv = int(np.argmax(ks == 1.0))
+    assert Vs[k_cv] < 4.2 - 2e-3  # the CC phase ended before the limit was reached
+    assert 4.2 - Vs[ks == 1.0].max() < 2e-3  # the CV phase brought it there
+
+
 def test_entropic_coefficient_where_the_plant_shows_it(identified):
     nmc, ecm = identified["nmc811"], identified["ecm2rc"]
     assert nmc.entropy_identified
@@ -79,8 +149,9 @@ def test_arrhenius_and_second_rc_are_reported(identified):
     ecm = identified["ecm2rc"]
     # plant: B = 2200 K on the series resistance; the 1 s resistance also holds the RC parts
     assert 1800.0 < ecm.arrhenius_K < 2400.0
-    # two RC pairs (30 s and 2631 s in the plant) fit the pulses far better than one
-    assert ecm.rc2.rms_V < 0.2 * ecm.rc1.rms_V
+    # two RC pairs (30 s and 2631 s in the plant) fit the pulses far better than one (the
+    # two-pair residual, 0.5-0.7 mV, is that of the pseudo-OCV table under the pulses)
+    assert ecm.rc2.rms_V < 0.25 * ecm.rc1.rms_V
     text = Path(ecm.cell_path).read_text()
     assert re.search(r"a second RC pair\s*\n# would give [\d.]+ mV \(\d+ % less", text)
 
@@ -232,7 +303,11 @@ def test_own_plant_gives_back_the_project_cell(battery_fmu, tmp_path):
     assert c.R0_ohm == pytest.approx(NOMINAL.R0_ohm + NOMINAL.R1_ohm * (1 - math.exp(-1 / NOMINAL.tau_RC_s)),
                                      rel=5e-3)
     assert c.tau_RC_s == pytest.approx(NOMINAL.tau_RC_s, rel=0.05)
-    assert c.R1_ohm == pytest.approx(NOMINAL.R1_ohm, rel=0.05)
+    # R1 from the 900 s pulses on the pseudo-OCV (-5.1 %): the low-rate CV phases end at
+    # V_min and V_max with the slow RC pair (2533 s) not relaxed, which shortens the SOC
+    # scale the OCV change under a pulse is read on (before issue 20 the coarse cycle's
+    # overshoot beyond V_max happened to make up for it: -4.6 %)
+    assert c.R1_ohm == pytest.approx(NOMINAL.R1_ohm, rel=0.06)
     assert c.mCp_J_per_K == pytest.approx(NOMINAL.mCp_J_per_K, rel=1e-4)
     assert c.hA_W_per_K == pytest.approx(NOMINAL.hA_W_per_K, rel=1e-4)
     ocv_true = NOMINAL.ocv(c.soc_table * s_top)  # the window's SOC scale

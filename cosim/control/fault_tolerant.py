@@ -38,8 +38,11 @@ and does not heat above it. These are the chiller's limits, not the cell's.
 Current (Algorithm 1): large fault (f_hat > f_lim, latched) -> discharge at I_H to
 SOC = 0; small fault -> discharge at I_L while SOC_hat >= SOC_low (entropic cooling,
 mu > 0), then I = 0 (latched, so that noise on SOC_hat cannot toggle it). The discharge
-respects V_min with the one-step voltage bound of :class:`CurrentLimiter`, closed on
-the measured voltage (integral action, see :mod:`cosim.control.limits`), and every
+respects V_min with the voltage bounds of :class:`CurrentLimiter`: the model's one-step
+bound closed on the measured voltage (integral action) and the measured-trend bound that
+tapers the current before a knee the model does not know (:mod:`cosim.control.limits`;
+before it, a 3 Ah NMC cell whose knee falls 70 mV per 1 s step at 1C went 23 mV below
+V_min), and every
 discharge stops for good (I = 0, latched) once the measured V_t reaches V_min (within
 twice the bound's 1 mV margin, i.e. where the bound holds it), whatever
 the SOC estimate says: on a plant whose OCV curve differs from the model's, "SOC = 0"

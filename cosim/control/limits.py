@@ -108,10 +108,16 @@ The trend bound (:class:`TrendBound`, both sides, from measured signals only)
     Combined with the model bound the trend bound only tightens (never more current than
     the model allows); the model's CV target is 1 mV inside the limit, the trend's
     hard limit the window's edge itself, so it binds only where the model lags.
-    What it costs in charge time (noise-free, charges of cosim run foreign-plants to SOC
-    0.98 with the identified cell files, before -> after this bound and the
-    conservative slope): the nominal plant's and the foreign plants' LQ and CC-CV
-    charges change by less than COST_NOTE.
+    What it costs in charge time (noise-free LQ and CC-CV charges from SOC 0.2 and 0.6
+    to 0.98, as in ``cosim run foreign-plants``, each plant with the same identified
+    cell file before and after this bound, the look-ahead slope and the LQ re-plan that
+    continues from the command in force): CC-CV 0.00 % on the nominal plant, the four
+    foreign ECM plants and the two steep test plants of tests/steep_plants.py (1371 s
+    from 0.6 on the nominal plant, before and after); LQ +0.00 to +0.12 % on the
+    nominal plant, +0.05 to +1.2 % on the others (largest: NMC811 from 0.6, 1986 ->
+    2009 s, where the re-plan no longer jumps back up). The CV phases end at the same
+    SOC: the model bound holds them, the trend bound binds only on the approach to a
+    knee.
 Current limit
     -I_charge_max <= I <= I_discharge_max.
 Temperature limit (charging only)

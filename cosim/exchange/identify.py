@@ -25,6 +25,15 @@ hysteresis  30 s    at SOC 0.5: 1C discharge by 10 % of Q, 1C charge back (SOC 0
 entropy     60 s    rest voltage at SOC 0.1 ... 0.9 at two temperatures
 ==========  ======  =====================================================================
 
+Every current of every experiment passes the cycler's voltage-window limiter
+(:class:`cosim.cycler.Cycler`, the measured-trend bound of :mod:`cosim.control.limits`
+on both sides of [V_min, V_max]): a CC phase ends where the limiter would cut its current,
+a CV phase holds V_min or V_max on the measured voltage, and near the ends each step's
+charge shrinks, so that no measured sample leaves [V_min - 2 mV, V_max + 2 mV]; the
+report states the largest excursion (per experiment and overall), and an experiment
+stops with an error 20 mV beyond the window (``GUARD_V``: the limiter failed on that
+plant).
+
 Fits (:mod:`cosim.exchange.identify_fits`): capacity = charge of the low-rate CC-CV
 charge between the low-rate CV ends; pseudo-OCV = mean of the low-rate charge and discharge
 curves; R0 = resistance 1 s after a current step (the controller's period); the best
@@ -94,6 +103,10 @@ ENTROPY_FLOOR_V = 2e-5
 #: I_charge_max/8 is a resistance below 1 mOhm/A of rating - far below any cell's (even a
 #: 100 Ah cell has ~0.3 mOhm at 12.5 A: 4 mV)
 MIN_RESPONSE_V = 1e-4
+#: an experiment stops with an error when a measured voltage is this far beyond the
+#: window [V]: ten times the 2 mV the cycler's limiter holds (cosim/cycler.py), i.e. the
+#: limiter has failed on this plant (a cell lab's safety cut-off)
+GUARD_V = 0.02
 
 
 class IdentificationError(RuntimeError):
@@ -151,6 +164,14 @@ class Identification:
     def n_steps(self) -> int:
         return sum(e["steps"] for e in self.experiments)
 
+    @property
+    def excursion_V(self) -> tuple[float, float]:
+        """(largest V_t - V_max, largest V_min - V_t) [V] over every sample of every
+        experiment: > 0 where a measured voltage left the window."""
+        over = [e["V_over_V"] for e in self.experiments if e.get("V_over_V") is not None]
+        under = [e["V_under_V"] for e in self.experiments if e.get("V_under_V") is not None]
+        return (max(over) if over else math.nan, max(under) if under else math.nan)
+
     def summary(self) -> dict:
         """The identified values (SI), for tables and JSON."""
         out = {"capacity_C": None if self.ocv is None else self.ocv.capacity_C,
@@ -165,6 +186,7 @@ class Identification:
                "hysteresis_detected": None if self.hysteresis is None else self.hysteresis.detected,
                "hysteresis_gamma": None if self.rc1 is None else self.rc1.hyst_gamma,
                "arrhenius_K": self.arrhenius_K, "entropy_identified": self.entropy_identified,
+               "V_over_max_mV": self.excursion_V[0] * 1e3, "V_under_min_mV": self.excursion_V[1] * 1e3,
                "wall_s": self.wall_s, "sim_hours": self.sim_hours, "steps": self.n_steps}
         return out
 
@@ -252,7 +274,9 @@ def identify(fmu: str | os.PathLike | None, pmap: PlantMap | str | os.PathLike,
         n = len(run.t)
         ident.experiments.append({"name": run.name, "step_s": run.step_s,
                                   "sim_h": float(run.t[-1] - run.t[0]) / 3600.0 if n else 0.0,
-                                  "steps": max(n - 1, 0)})
+                                  "steps": max(n - 1, 0),
+                                  "V_over_V": float(run.V.max() - lim["V_max_V"]) if n else None,
+                                  "V_under_V": float(lim["V_min_V"] - run.V.min()) if n else None})
 
     def fail(msg):
         ident.error = msg
@@ -308,6 +332,13 @@ def _no_response_hint(run: Run, pmap: PlantMap, phase: str) -> str | None:
     return None
 
 
+def _window(ident) -> dict:
+    """The voltage window of every experiment's cycler (its limiter) and the guard band
+    beyond it at which an experiment stops with an error (module docstring)."""
+    lo, hi = ident.limits["V_min_V"], ident.limits["V_max_V"]
+    return {"window": (lo, hi), "v_guard": (lo - GUARD_V, hi + GUARD_V)}
+
+
 def _slow(ident, pmap, fmu, st, record, say, fail):
     lim = ident.limits
     Vmin, Vmax = lim["V_min_V"], lim["V_max_V"]
@@ -339,9 +370,8 @@ def _slow(ident, pmap, fmu, st, record, say, fail):
     ]
     T_cmd = T_inf0 if T_inf0 is not None else 298.15
     say(f"slow: capacity and pseudo-OCV (C/{rate:g}, {st['slow']:g} s steps)")
-    guard = (Vmin - 0.5, Vmax + 0.5)
     try:
-        run = run_phases(pmap, fmu, "slow", phases, st["slow"], T_inf0=T_cmd, v_guard=guard,
+        run = run_phases(pmap, fmu, "slow", phases, st["slow"], T_inf0=T_cmd, **_window(ident),
                          min_response_V=MIN_RESPONSE_V)
     except ExperimentError as e:
         if e.run is not None:
@@ -391,7 +421,7 @@ def _thermal(ident, pmap, fmu, st, record, say, fail):
     run = run_phases(pmap, fmu, "thermal", phases, step, T_inf0=T0,
                      soc0=0.5 if has_soc else None,
                      T0=T0 if pmap.has("initial", "T") else None,
-                     v_guard=(ident.limits["V_min_V"] - 0.5, ident.limits["V_max_V"] + 0.5))
+                     **_window(ident))
     record(run)
     if prefix:  # fit from the rest before the heat on
         run = _tail(run, "rest0")
@@ -464,7 +494,7 @@ def _pulses(ident, pmap, fmu, st, record, say, fail, socs):
             run = run_phases(pmap, fmu, f"pulse {label}", phases, st["pulse"], T_inf0=T,
                              soc0=s if has_soc else None,
                              T0=T if pmap.has("initial", "T") else None,
-                             v_guard=(ident.limits["V_min_V"] - 0.5, ident.limits["V_max_V"] + 0.5))
+                             **_window(ident))
             record(run)
             p = pulse_r0(run, o.soc, o.ocv, Q, label, soc0=s)
             if not (p.R0 > 0):
@@ -511,7 +541,7 @@ def _hysteresis(ident, pmap, fmu, st, record, say):
     run = run_phases(pmap, fmu, f"hysteresis SOC {HYST_SOC:.1f}", phases, st["hysteresis"],
                      T_inf0=ident.T_inf0, soc0=HYST_SOC if has_soc else None,
                      T0=ident.T_inf0 if pmap.has("initial", "T") else None,
-                     v_guard=(ident.limits["V_min_V"] - 0.5, ident.limits["V_max_V"] + 0.5))
+                     **_window(ident))
     record(run)
     ident.hysteresis = h = fit_hysteresis(run, HYST_SOC, HYST_MOVE, HYST_FLOOR_V, HYST_WINDOW_S)
     say(f"hysteresis: M = {h.M_V * 1e3:.3f} mV ({'resolved' if h.detected else 'not resolved'})")
@@ -539,7 +569,7 @@ def _entropy(ident, pmap, fmu, st, record, say, fail, socs):
             phases = _soak(ident, pmap, T) + [Phase("rest", "rest", T_inf=T, max_s=600.0)]
             run = run_phases(pmap, fmu, f"entropy SOC {s:.1f}, {T - 273.15:.1f} degC", phases,
                              st["entropy"], T_inf0=T, soc0=s,
-                             T0=T if pmap.has("initial", "T") else None)
+                             T0=T if pmap.has("initial", "T") else None, **_window(ident))
             record(run)
             meas.append((float(run.V[-1]), float(run.T[-1])))
         (V1, T1), (V2, T2) = meas

@@ -236,9 +236,21 @@ def write_report(path: Path, ident) -> Path:
         lines += ["**Identification stopped:** " + ident.error, ""]
     if ident.warnings:
         lines += ["Warnings:", ""] + [f"* {w}" for w in ident.warnings] + [""]
-    lines += ["| experiment | base step [s] | simulated [h] | steps |", "| --- | --- | --- | --- |"]
+    lines += ["| experiment | base step [s] | simulated [h] | steps | V_t max - V_max [mV] | "
+              "V_min - V_t min [mV] |", "| --- | --- | --- | --- | --- | --- |"]
     for e in ident.experiments:
-        lines.append(f"| {e['name']} | {e['step_s']:g} | {e['sim_h']:.2f} | {e['steps']} |")
+        over, under = e.get("V_over_V"), e.get("V_under_V")
+        lines.append(f"| {e['name']} | {e['step_s']:g} | {e['sim_h']:.2f} | {e['steps']} | "
+                     f"{'' if over is None else f'{over * 1e3:.2f}'} | "
+                     f"{'' if under is None else f'{under * 1e3:.2f}'} |")
+    over, under = ident.excursion_V
+    if ident.experiments:
+        worst = max(over, under)
+        lines += ["", f"Largest excursion of the measured voltage beyond the window "
+                      f"[{ident.limits['V_min_V']:g}, {ident.limits['V_max_V']:g}] V: "
+                      f"{worst * 1e3:+.2f} mV (above V_max {over * 1e3:+.2f} mV, below V_min "
+                      f"{under * 1e3:+.2f} mV; negative: inside). Every current passes the cycler's "
+                      f"limiter, which holds it within 2 mV (cosim/cycler.py)."]
     lines.append("")
     figs = []
     if ident.ocv is not None:

@@ -10,8 +10,9 @@ profile of :mod:`cosim.aging.profiles` (the identification data use the same one
 from __future__ import annotations
 
 from ..aging.profiles import DYNAMIC_PATTERN
-from ..blocks import Block
 from ..cell import NOMINAL
+from ..cycler import Cycler as _Cycler
+from ..cycler import Phase
 
 PHASE_CHARGE, PHASE_DISCHARGE, PHASE_DONE = 0.0, 1.0, 2.0
 
@@ -28,7 +29,7 @@ def drive_current(tau_s: float, one_C_A: float) -> float:
     return DYNAMIC_PATTERN[-1][0] * one_C_A
 
 
-class Cycler(Block):
+class Cycler(_Cycler):
     """Test-bench cycler: applies the charger's command until the charge ends, then the
     drive-cycle discharge until SOC <= ``soc_min``; then ``phase`` = 2 (stop the run).
 
@@ -37,42 +38,44 @@ class Cycler(Block):
     discharge), ``phase`` (0 charge, 1 discharge, 2 done).
 
     The charge ends when SOC >= ``soc_r`` or the charger has gone idle (command 0 after
-    ``min_charge_s``).
+    ``min_charge_s``). The project's one cycler (:class:`cosim.cycler.Cycler`) with a
+    "follow" and a "profile" phase and the bench's ports; no voltage window (the
+    charger's command is already limited).
     """
 
     inputs = ("I_cmd", "SOC")
     outputs = ("I", "phase")
     units = {"I_cmd": "A", "SOC": "1", "I": "A", "phase": "1"}
     feedthrough = True
-    initial_outputs = (0.0, PHASE_CHARGE)
 
     def __init__(self, name: str = "cycler", soc_r: float = 0.98, soc_min: float = 0.6,
                  one_C_A: float = NOMINAL.one_C_A, min_charge_s: float = 30.0,
                  period: float | None = None):
-        super().__init__(name, period)
         self.soc_r, self.soc_min = soc_r, soc_min
         self.one_C_A = one_C_A
         self.min_charge_s = min_charge_s
-        self.phase = PHASE_CHARGE
-        self.t_charge_end = None
+        phases = [Phase("charge", "follow", soc_stop=soc_r, min_s=min_charge_s),
+                  Phase("discharge", "profile", current=lambda tau: drive_current(tau, one_C_A),
+                        soc_stop=soc_min)]
+        super().__init__(name, phases, NOMINAL.T_ambient_K, period=period)
+        self.initial_outputs = (0.0, PHASE_CHARGE)
+
+    @property
+    def phase(self) -> float:
+        k = getattr(self, "k", 0)
+        return PHASE_DONE if k >= len(self.phases) else float(k)
+
+    @property
+    def t_charge_end(self) -> float | None:
+        return self.ctx.get("charge.t_end")
 
     def start(self, t0, u):
-        self.phase = PHASE_CHARGE
-        self.t0 = t0
-        self.t_charge_end = None
+        super().start(t0, (0.0, NOMINAL.T_ambient_K, u[0], u[1]))
         return self.initial_outputs
 
     def step(self, t, dt, u):
-        I_cmd, soc = u[0], u[1]
-        if self.phase == PHASE_CHARGE:
-            if soc >= self.soc_r or (I_cmd == 0.0 and t - self.t0 >= self.min_charge_s):
-                self.phase = PHASE_DISCHARGE
-                self.t_charge_end = t
-            else:
-                return (I_cmd, PHASE_CHARGE)
-        if self.phase == PHASE_DISCHARGE:
-            if soc <= self.soc_min:
-                self.phase = PHASE_DONE
-            else:
-                return (drive_current(t - self.t_charge_end, self.one_C_A), PHASE_DISCHARGE)
-        return (0.0, PHASE_DONE)
+        k0 = self.k
+        out = super().step(t, dt, (0.0, NOMINAL.T_ambient_K, u[0], u[1]))
+        if k0 == 0 and self.k > 0:
+            self.ctx["charge.t_end"] = t
+        return (out[0], self.phase)
