@@ -18,6 +18,8 @@ Per-step costs are the best of several repetitions (wall-clock on this machine):
   V_t, T, SOC), plant only (``fmpy_plant_loop_us_per_step``), and
   ``closed_loop_vs_fmpy_ratio`` = closed_loop_us_per_step / fmpy_plant_loop_us_per_step
   (target <= 0.6);
+* the limiter's cost per tick (``limiter_us_per_tick``: :class:`~cosim.control.CurrentLimiter`'s
+  charge bound, model part and measured-trend look-ahead, on the same inputs);
 * the discrete sliding-mode chatter (T_hat ripple, f_hat ripple) of the naive 1 Hz sign
   law, the sign law with 20 internal substeps and the boundary layer;
 * the LQ / CCCV charge times 0.65 -> 0.9 on the plant FMU.
@@ -36,6 +38,7 @@ from cosim.control import (
     DEFAULT_MODEL,
     CCCVCharger,
     ChargeController,
+    CurrentLimiter,
     DecisionMaker,
     FaultTolerantController,
     GainTable,
@@ -287,6 +290,14 @@ def run(print_fn=print) -> dict:
     emit("mode2_us_per_step", blk(FaultTolerantController,
                                   lambda k: (us[k][0], us[k][1], us[k][2], 0.8, -0.01, M.theta0,
                                              M.R0, 3.0)), "us")
+    # the voltage/current/temperature limiter of every command (cosim/control/limits.py):
+    # model bound + measured-trend look-ahead, per tick (compiled where the stack is)
+    def limiter_go():
+        lim = CurrentLimiter(M)
+        for k in range(n):
+            I, V, T = us[k]
+            lim.charge_bound(I, V, T, soc_seq[k], -0.01, M.theta0, M.R0)
+    emit("limiter_us_per_tick", _best_us(limiter_go, n), "us")
     emit("stack_compiled", 1.0 if ChargeController(table=table).compiled else 0.0, "")
     emit("stack_us_per_step", _stack_us(table, us), "us")
     # the same stack's Python source, uncompiled: the reference

@@ -19,8 +19,11 @@ compiler - into the output folder):
 
 Per plant: identification against the true parameters (the ``*_truth.toml`` sidecars,
 never read by the controller); LQ and CC-CV charges from SOC 0.2 and 0.6 to 0.98 (end
-SOC in the plant's true SOC, measured V_t max); a 5 W fault at 10 min (detection delay,
-T max, V_t min); fault-free noisy charges through :mod:`cosim.sweep` (false alarms).
+SOC in the plant's true SOC, measured V_t max, reversals of the current's direction of
+change); a 5 W fault at 10 min in LQ charges from SOC 0.2, 0.3 and 0.6 (detection delay,
+T max, measured V_t min in Mode 2); the largest excursion of any identification
+experiment's measured voltage beyond the window; fault-free noisy charges through
+:mod:`cosim.sweep` (false alarms).
 The controller is :class:`cosim.control.ChargeController` designed from the identified
 cell file only (``CellModel(load_cell(path))``).
 
@@ -63,10 +66,11 @@ PLANTS = {
                   FOREIGN / "lco_pouch" / "LcoPouchEcm.toml",
                   FOREIGN / "lco_pouch" / "LcoPouchEcm_truth.toml"),
 }
-#: acceptance bounds of issue 11
+#: acceptance bounds of issues 11 and 20 (reversals, and V_window_mV: no sample of any
+#: identification experiment beyond the voltage window by more than this)
 BOUNDS = {"capacity_rel": 0.01, "R0_rel": 0.05, "mCp_rel": 0.05, "hA_rel": 0.05, "ocv_rms_mV": 5.0,
           "soc_end_abs": 0.01, "V_over_mV": 2.0, "detect_s": 60.0, "T_max_K": 323.15,
-          "V_under_mV": 2.0}
+          "V_under_mV": 2.0, "reversals": 20, "V_window_mV": 2.0}
 SOC_R = 0.98
 T_FAULT, F_FAULT = 600.0, 5.0
 
@@ -142,16 +146,17 @@ def _reversals(I: np.ndarray, resolution: float) -> int:
 
 def closed_loop(name: str, fmu, cell_path, mode1: str, soc0: float, t_end_s: float, *,
                 fault_W: float = 0.0, fault_time_s: float = T_FAULT, sigma_V: float = 0.0,
-                sigma_T: float = 0.0, noise_seed: int = 0) -> dict:
-    """One run of plant ``name`` under the controller designed from ``cell_path``: a charge
-    to SOC_R (stops when the charger is idle) or, with ``fault_W``, a fault run to
-    ``t_end_s``. Measurements through :class:`cosim.sweep.runs.NoisySensor` when a sigma
-    is given. Returns the figures (true SOC from the plant's SOC output)."""
+                sigma_T: float = 0.0, noise_seed: int = 0, pmap=None) -> dict:
+    """One run of plant ``name`` (port map ``pmap``, default the registry's) under the
+    controller designed from ``cell_path``: a charge to SOC_R (stops when the charger is
+    idle) or, with ``fault_W``, a fault run to ``t_end_s``. Measurements through
+    :class:`cosim.sweep.runs.NoisySensor` when a sigma is given. Returns the figures (true
+    SOC from the plant's SOC output; a charge's ``t_end_s`` is its charge time)."""
     from cosim.exchange.portmap import PlantMap, rest_start
     from cosim.master import System
     from cosim.sweep.runs import NoisySensor
 
-    pm = PlantMap.load(PLANTS[name][2])
+    pm = PlantMap.load(PLANTS[name][2] if pmap is None else pmap)
     ctrl, model = controller_for(cell_path, mode1)
     s = System(1.0)
     mp = pm.instantiate(fmu, soc0=soc0, T0=model.T_ambient if pm.has("initial", "T") else None)
@@ -209,21 +214,23 @@ def noisy_charge_run(params: dict, ctx) -> dict:
     name = str(params["plant"])
     r = closed_loop(name, ctx.fmu_path(name), params["cell"], str(params["controller"]),
                     float(params["soc0"]), float(params["t_end_s"]), sigma_V=float(params["sigma_V"]),
-                    sigma_T=float(params["sigma_T"]), noise_seed=ctx.seed_int(0))
+                    sigma_T=float(params["sigma_T"]), noise_seed=ctx.seed_int(0),
+                    pmap=params.get("map") or None)
     return {"false_alarm": r["false_alarm"], "f_hat_abs_max_W": r["f_hat_abs_max_W"],
             "soc_end": r["soc_end"], "V_meas_max_V": r["V_meas_max_V"], "stop": r["stop"]}
 
 
 def false_alarm_sweep(name: str, fmu: Path, cell_path: Path, out: Path, n: int = 100, *,
                       executor=None, workers: int | None = None, t_end_s: float = 300.0,
-                      sigma_V: float = 1e-3, sigma_T: float = 0.1) -> dict:
+                      sigma_V: float = 1e-3, sigma_T: float = 0.1, pmap=None) -> dict:
     """``n`` noisy fault-free charges (random SOC0 in [0.2, 0.7], LQ or CC-CV) through
     :class:`cosim.sweep.Sweep`: count of false alarms and the largest |f_hat|."""
     from cosim.sweep import Sweep
     from cosim.sweep.space import Choice, Uniform
 
     space = {"plant": name, "cell": str(Path(cell_path).resolve()), "controller": Choice(["lq", "cccv"]),
-             "soc0": Uniform(0.2, 0.7), "t_end_s": t_end_s, "sigma_V": sigma_V, "sigma_T": sigma_T}
+             "soc0": Uniform(0.2, 0.7), "t_end_s": t_end_s, "sigma_V": sigma_V, "sigma_T": sigma_T,
+             "map": "" if pmap is None else str(Path(pmap).resolve())}
     sw = Sweep("cosim.scenarios.foreign_plants:noisy_charge_run", space, n=n, seed=11,
                name=f"false-alarms-{name}", fmus={name: fmu})
     res = sw.run(out, executor=executor, workers=workers, progress=False, plots=False)
@@ -236,11 +243,16 @@ def false_alarm_sweep(name: str, fmu: Path, cell_path: Path, out: Path, n: int =
 
 # ---- the study ---------------------------------------------------------------------------------
 CHARGES = [(m, s) for m in ("lq", "cccv") for s in (0.2, 0.6)]
+#: start SOCs of the fault runs of issue 20 (the issue-11 run from 0.2 is kept as "fault")
+FAULT_SOCS = (0.3, 0.6)
 
 
 def plant_study(name: str, out: Path, *, n_false: int = 100, executor="serial",
-                fault_end_s: float = T_FAULT + 1800.0) -> dict:
-    """Everything of the study for one plant; writes ``out/<name>/plant.json`` and returns it."""
+                fault_end_s: float = T_FAULT + 1800.0, fmu: Path | None = None, pmap=None,
+                truth: dict | None = None) -> dict:
+    """Everything of the study for one plant; writes ``out/<name>/plant.json`` and returns it.
+    A plant outside the registry (a test's) comes with its ``fmu``, port map ``pmap`` and
+    ``truth`` (the format of the ``*_truth.toml`` sidecars)."""
     import warnings
 
     from cosim.exchange.identify import identify
@@ -248,20 +260,25 @@ def plant_study(name: str, out: Path, *, n_false: int = 100, executor="serial",
     out = Path(out)
     d = out / name
     d.mkdir(parents=True, exist_ok=True)
-    fmu = build_plant(name, out / "fmus")
+    if fmu is None:
+        fmu = build_plant(name, out / "fmus")
+    fmu = Path(fmu)
+    map_path = PLANTS[name][2] if pmap is None else pmap
     res: dict = {"plant": name, "fmu": fmu.name}
     w0 = time.perf_counter()
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        ident = identify(fmu, PLANTS[name][2], d / "cell.toml")
+        ident = identify(fmu, map_path, d / "cell.toml")
     res["identify"] = ident.summary()
     res["identify"]["warnings"] = list(ident.warnings)
-    res["identification_error"] = compare_to_truth(ident.cell_path, load_truth(name))
-    res["charges"] = {f"{m}_{s}": closed_loop(name, fmu, ident.cell_path, m, s, 4 * 3600.0)
+    res["identification_error"] = compare_to_truth(ident.cell_path, load_truth(name) if truth is None else truth)
+    res["charges"] = {f"{m}_{s}": closed_loop(name, fmu, ident.cell_path, m, s, 4 * 3600.0, pmap=pmap)
                       for m, s in CHARGES}
-    res["fault"] = closed_loop(name, fmu, ident.cell_path, "lq", 0.2, fault_end_s, fault_W=F_FAULT)
+    res["fault"] = closed_loop(name, fmu, ident.cell_path, "lq", 0.2, fault_end_s, fault_W=F_FAULT, pmap=pmap)
+    res["faults"] = {f"{s}": closed_loop(name, fmu, ident.cell_path, "lq", s, fault_end_s, fault_W=F_FAULT,
+                                         pmap=pmap) for s in FAULT_SOCS}
     res["false_alarms"] = false_alarm_sweep(name, fmu, ident.cell_path, d / "false_alarms", n=n_false,
-                                            executor=executor)
+                                            executor=executor, pmap=pmap)
     res["checks"] = acceptance(res)
     res["wall_s"] = time.perf_counter() - w0
     (d / "plant.json").write_text(json.dumps(_json(res), indent=2) + "\n")
@@ -273,22 +290,34 @@ def _json(x):
     return _jsonable(x)
 
 
+def _fault_checks(c: dict, f: dict, label: str) -> None:
+    b = BOUNDS
+    c[f"fault{label} detected within 60 s"] = (f["detect_delay_s"] is not None and math.isfinite(f["detect_delay_s"])
+                                               and 0.0 < f["detect_delay_s"] <= b["detect_s"])
+    c[f"fault{label} T < 50 degC"] = f["T_max_K"] < b["T_max_K"]
+    c[f"fault{label} V_t >= V_min - {b['V_under_mV']:g} mV"] = (
+        f["V_meas_min_V"] >= f["V_limit_min_V"] - b["V_under_mV"] * 1e-3)
+
+
 def acceptance(res: dict) -> dict:
-    """The issue-11 acceptance checks of one plant's results: name -> bool."""
+    """The acceptance checks of one plant's results (issues 11 and 20): name -> bool."""
     b = BOUNDS
     e = res["identification_error"]
     c = {f"identification {k}": abs(e[k]) <= b[k] for k in ("capacity_rel", "R0_rel", "mCp_rel", "hA_rel")}
     c["identification ocv_rms_mV"] = e["ocv_rms_mV"] <= b["ocv_rms_mV"]
+    idn = res["identify"]
+    if "V_over_max_mV" in idn:
+        c[f"identification V_t within the window +- {b['V_window_mV']:g} mV"] = (
+            idn["V_over_max_mV"] <= b["V_window_mV"] and idn["V_under_min_mV"] <= b["V_window_mV"])
     for k, r in res["charges"].items():
         c[f"charge {k} ends within {b['soc_end_abs']} of {SOC_R}"] = (
             r["stop"] == "charged" and abs(r["soc_end"] - SOC_R) <= b["soc_end_abs"])
         c[f"charge {k} V_t <= V_max + {b['V_over_mV']:g} mV"] = (
             r["V_meas_max_V"] <= r["V_limit_max_V"] + b["V_over_mV"] * 1e-3)
-    f = res["fault"]
-    c["fault detected within 60 s"] = (f["detect_delay_s"] is not None and math.isfinite(f["detect_delay_s"])
-                                       and 0.0 < f["detect_delay_s"] <= b["detect_s"])
-    c["fault T < 50 degC"] = f["T_max_K"] < b["T_max_K"]
-    c[f"fault V_t >= V_min - {b['V_under_mV']:g} mV"] = f["V_meas_min_V"] >= f["V_limit_min_V"] - b["V_under_mV"] * 1e-3
+        c[f"charge {k} at most {b['reversals']} reversals"] = r["reversals"] <= b["reversals"]
+    _fault_checks(c, res["fault"], "")
+    for s0, f in res.get("faults", {}).items():
+        _fault_checks(c, f, f" from {s0}")
     fa = res["false_alarms"]
     c[f"no false alarm in {fa['runs']} noisy charges"] = fa["ok"] == fa["runs"] and fa["false_alarms"] == 0
     return c
@@ -308,19 +337,34 @@ def _pybamm_subprocess(out: Path, n_false: int) -> dict:
 
 
 TABLE_HEADER = ["plant", "Q err [%]", "R0 err [%]", "mCp err [%]", "hA err [%]", "OCV RMS [mV]",
+                "identify V_t beyond window [mV]",
                 "LQ 0.2", "LQ 0.6", "CCCV 0.2", "CCCV 0.6", "V_t max - V_max [mV]", "reversals (max)", "detect [s]",
-                "T max [degC]", "V_t min - V_min [mV]", "false alarms", "identify [s]", "pass"]
+                "T max [degC]", "V_t min - V_min [mV]", "Mode 2 V_t min - V_min from 0.3 [mV]",
+                "Mode 2 V_t min - V_min from 0.6 [mV]", "false alarms", "identify [s]", "pass"]
+
+
+def _mode2_margin_mV(f: dict | None) -> float:
+    """Measured V_t min in Mode 2 minus V_min [mV] of a fault run (nan if absent)."""
+    if f is None or not math.isfinite(f.get("V_meas_min_mode2_V", math.nan)):
+        return math.nan
+    return (f["V_meas_min_mode2_V"] - f["V_limit_min_V"]) * 1e3
 
 
 def table_rows(plants: dict) -> list[list]:
     rows = []
     for name, r in plants.items():
         e, ch, f, fa = r["identification_error"], r["charges"], r["fault"], r["false_alarms"]
+        fs = [f] + list(r.get("faults", {}).values())
+        idn = r["identify"]
+        beyond = (max(idn["V_over_max_mV"], idn["V_under_min_mV"]) if "V_over_max_mV" in idn else math.nan)
         rows.append([name, e["capacity_rel"] * 100, e["R0_rel"] * 100, e["mCp_rel"] * 100, e["hA_rel"] * 100,
-                     e["ocv_rms_mV"]] + [round(ch[f"{m}_{s}"]["soc_end"], 4) for m, s in CHARGES] +
+                     e["ocv_rms_mV"], beyond] + [round(ch[f"{m}_{s}"]["soc_end"], 4) for m, s in CHARGES] +
                     [max((c["V_meas_max_V"] - c["V_limit_max_V"]) * 1e3 for c in ch.values()),
-                     max(c["reversals"] for c in ch.values()), f["detect_delay_s"], f["T_max_K"] - 273.15, (f["V_meas_min_V"] - f["V_limit_min_V"]) * 1e3,
-                     f"{fa['false_alarms']}/{fa['runs']}", r["identify"]["wall_s"],
+                     max(c["reversals"] for c in ch.values()), max(x["detect_delay_s"] for x in fs),
+                     max(x["T_max_K"] for x in fs) - 273.15,
+                     min((x["V_meas_min_V"] - x["V_limit_min_V"]) * 1e3 for x in fs)] +
+                    [_mode2_margin_mV(r.get("faults", {}).get(f"{s}")) for s in FAULT_SOCS] +
+                    [f"{fa['false_alarms']}/{fa['runs']}", r["identify"]["wall_s"],
                      "yes" if all(r["checks"].values()) else "NO"])
     return rows
 
@@ -366,12 +410,15 @@ def write_study(out: Path, plants: dict, quick: bool) -> dict:
             f"charges from SOC 0.2 and 0.6 to {SOC_R} with the controller designed from the identified "
             "cell file only (end SOC is the plant's true SOC; V_t max is the measured terminal voltage "
             "over the four charges; reversals: of the current's direction of change in Mode 1, swings "
-            "above 1 % of 1C, the most of the four charges - not a bound of this study); "
-            f"an LQ charge from 0.2 with a {F_FAULT:g} W fault at "
-            f"{T_FAULT / 60:.0f} min (detection delay, T max, measured V_t min in Mode 2); "
+            "above 1 % of 1C, the most of the four charges); "
+            f"LQ charges from 0.2, 0.3 and 0.6 with a {F_FAULT:g} W fault at "
+            f"{T_FAULT / 60:.0f} min (detection delay, T max and V_t min - V_min: the worst of the three; "
+            "the measured V_t min in Mode 2 from 0.3 and 0.6 on their own); "
+            "identify V_t beyond window: the largest distance of any measured voltage of any "
+            "identification experiment outside [V_min, V_max] (negative: inside); "
             "fault-free charges with sensor noise (1 mV, 0.1 K), 300 s each from a random SOC in "
             "[0.2, 0.7], LQ or CC-CV, through `cosim.sweep` (false alarms = Mode 2 entered).")),
-        ("Bounds (issue 11)", ", ".join(f"{k} {v}" for k, v in BOUNDS.items())),
+        ("Bounds (issues 11 and 20)", ", ".join(f"{k} {v}" for k, v in BOUNDS.items())),
         ("Failed checks", fails),
     ])
     return summary
