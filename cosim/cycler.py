@@ -19,7 +19,8 @@ The voltage window
     cycler measures at the start of each CC phase, extrapolated over a few steps): a CC
     phase ends when the limiter would reduce its current (the CC-CV transition), a CV
     phase *is* the limiter's bound (it holds the window's edge minus ``margin_V`` on the
-    measured voltage, tapering the current as the cell fills: with the look-ahead while
+    measured voltage, tapering the current - never raising it again - as the cell
+    fills: with the look-ahead while
     the voltage still approaches, over the next step alone - a dead-beat CV regulator -
     once it is within SETTLED_V of the edge), and "charge", "square"
     and "follow" currents are clipped by it. Near the ends of the window the bound
@@ -309,9 +310,12 @@ class Cycler(Block):
         elif p.kind == "cv":
             # the window's edge held on the measured voltage: the limiter's bound, in the
             # direction (and at most the magnitude) of the CC phase before
+            # (a CV phase's current only tapers: a rebound of the voltage after a cut is
+            # relaxation, not room for more current)
             lim = self.I_last_cc
             up, dn = self._cv_bounds()
-            self.I_set = -min(up, -lim) if lim < 0.0 else min(dn, lim)
+            mag = abs(self.I) if self.I * lim > 0.0 else abs(lim)
+            self.I_set = -min(up, -lim, mag) if lim < 0.0 else min(dn, lim, mag)
         elif p.kind == "follow":
             self.I_set = float(u[2])
         elif p.kind == "profile":

@@ -12,11 +12,12 @@ cdef class TrendBound(Typed):
     cdef public double v_limit, sign, sigma_V, margin, z_min
     cdef public long periods
     # state
-    cdef public double _u1, _z1, _d1, zeta, z, w, x1
+    cdef public double _u1, _z1, _d1, _w, _dw, zeta, z, w, x1
 
     @cython.locals(sg=double, d=double, u=double, u1=double, z1=double, d1=double, z=double,
                    w=double, r=double, noise=double, D=double, x=double, aw=double,
-                   j=long, c=double, a=double, bj=double, xj=double, gz=double, den=double)
+                   j=long, c=double, a=double, bj=double, xj=double, gz=double, zp=double,
+                   den=double)
     cpdef double bound(self, double I_meas, double V_t, double R, double g)
 
 

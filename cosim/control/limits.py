@@ -100,7 +100,12 @@ The trend bound (:class:`TrendBound`, both sides, from measured signals only)
     amplify the noise at a small drive); the bound is then one period with the measured
     z and, for the drive's effect, the last significant z/d or the model's sensitivity
     (g theta dt + R1 (1-a)), whichever is larger: its error is z's noise. (iii) the path
-    never gains from a receding voltage (z < 0) beyond one period. The 2 mV tolerance is
+    never gains from a receding voltage (z < 0): that is relaxation (RC pairs, diffusion
+    after a current cut), which turns as soon as the drive rises again. (iv) the
+    acceleration is measured between periods at (nearly) the same drive only - where
+    the drive changed by more than the noise can hide (|z (1 - r)| above w's noise), the
+    change's own transient would pass for a change of acceleration, and the last clean
+    estimate, rescaled by r^2, is kept. The 2 mV tolerance is
     on the measured voltage; a noisy measurement's own excursions are the model bound's
     business (its bias filter). The end of a charge (the CV cut-off) is decided on the
     bound without the trend part (``i_hold``): noise can dip the trend bound, not end a
@@ -175,6 +180,8 @@ class TrendBound(Typed):
         self._u1 = _NAN  # U = V_t + R I of the last call [V]
         self._z1 = _NAN  # approach over the step before [V per period]
         self._d1 = 0.0  # drive over the step before [A]
+        self._w = 0.0  # last acceleration measured at a steady drive [V per period^2]
+        self._dw = 0.0  # that drive [A]
         self.zeta = 0.0  # last significant approach per unit drive [V per period per A]
         self.z = 0.0  # approach over the last step [V per period] (for inspection)
         self.w = 0.0  # its acceleration beyond noise [V per period^2]
@@ -202,9 +209,18 @@ class TrendBound(Typed):
         w = 0.0
         if z1 == z1 and d > 0.0 and d1 > 0.0:
             r = d / d1  # the approach before, rescaled to drive d (approach ~ drive)
-            w = z - z1 * r
             noise = self.sigma_V * math.sqrt(1.0 + (1.0 + r) * (1.0 + r) + r * r)
-            w = w - noise if w > noise else 0.0
+            if abs(z) * abs(1.0 - r) <= noise:
+                # the drive changed too little for its transient (RC, diffusion) to show
+                w = z - z1 * r
+                w = w - noise if w > noise else 0.0
+                self._w, self._dw = w, d
+            elif self._dw > 0.0:
+                # a larger change: its transient would pass for (de)acceleration; the last
+                # clean estimate, rescaled to this drive (acceleration ~ drive^2)
+                w = self._w * (d / self._dw) * (d / self._dw)
+        if d <= 0.0:
+            self._w, self._dw = 0.0, 0.0
         self._z1 = z
         self.z, self.w = z, w
         D = sg * (self.v_limit - V_t)  # distance to the limit [V]
@@ -230,7 +246,8 @@ class TrendBound(Typed):
         # approach within noise, or no drive before: one period, the drive's effect from
         # the last significant measurement or the model, whichever is larger
         gz = self.zeta if self.zeta > g else g
-        c = D - self.margin + R * d - z - w + gz * d
+        zp = z if z > 0.0 else 0.0  # a receding voltage relaxes: it turns when the drive rises
+        c = D - self.margin + R * d - zp - w + gz * d
         den = R + gz
         x = 0.0 if c <= 0.0 else (c / den if den > 0.0 else _INF)
         self.x1 = x

@@ -85,6 +85,9 @@ def _cmd_identify(args) -> int:
           f"R0 = {s['R0_ohm'] * 1e3:.4g} mOhm, R1 = {s['R1_ohm'] * 1e3:.4g} mOhm, tau = "
           f"{s['tau_RC_s']:.4g} s, m*cp = {s['mCp_J_per_K']:.4g} J/K, h*A = {s['hA_W_per_K']:.4g} W/K "
           f"in {ident.wall_s:.1f} s")
+    print(f"largest excursion of the measured voltage beyond [{ident.limits['V_min_V']:g}, "
+          f"{ident.limits['V_max_V']:g}] V: {s['V_over_max_mV']:+.2f} mV above V_max, "
+          f"{s['V_under_min_mV']:+.2f} mV below V_min (negative: inside; bound 2 mV)")
     print(ident.cell_path)
     return 0
 

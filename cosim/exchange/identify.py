@@ -295,7 +295,7 @@ def identify(fmu: str | os.PathLike | None, pmap: PlantMap | str | os.PathLike,
     except IdentificationError:
         raise
     except (ExperimentError, ValueError, PortMapError) as e:
-        if isinstance(e, ExperimentError) and e.run is not None:
+        if isinstance(e, ExperimentError) and e.run is not None and ident.runs.get(e.run.name) is not e.run:
             record(e.run)
         fail(str(e))
     from cosim.exchange.identify_writer import write_cell_file, write_report

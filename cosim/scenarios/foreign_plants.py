@@ -327,9 +327,11 @@ def _pybamm_subprocess(out: Path, n_false: int) -> dict:
     """plant_study("pybamm_lfp") in a fresh interpreter that leaves with os._exit."""
     env = dict(os.environ, PYBAMM_DISABLE_TELEMETRY="true")
     env["PYTHONPATH"] = str(ROOT) + os.pathsep + env.get("PYTHONPATH", "")
+    path = Path(out) / "pybamm_lfp" / "plant.json"
+    if path.exists():
+        path.unlink()  # a worker that fails must not leave an earlier run's results in place
     proc = subprocess.run([sys.executable, "-m", "cosim.scenarios.foreign_plants", "--worker", "pybamm_lfp",
                            str(Path(out).resolve()), str(n_false)], capture_output=True, text=True, env=env)
-    path = Path(out) / "pybamm_lfp" / "plant.json"
     if not path.exists():
         raise RuntimeError(f"the PyBaMM study worker wrote no results (exit {proc.returncode}):\n"
                            f"{proc.stdout[-3000:]}\n{proc.stderr[-3000:]}")
