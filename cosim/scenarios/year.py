@@ -161,14 +161,15 @@ def _pool_map(jobs, workers: int):
 
 
 def run(out: Path, quick: bool = False, days: float | None = None, rep_days: float | None = None,
-        workers: int | None = None, full_resolution: bool = False) -> dict:
+        workers: int | None = None, full_resolution: bool = False, protocols: list[str] | None = None) -> dict:
     """The study (module docstring); ``full_resolution`` adds every-cycle runs of the
-    paper's four protocols and their comparison with the representative ones."""
+    paper's four protocols and their comparison with the representative ones;
+    ``protocols`` (keys of :func:`compared_protocols`) runs a subset."""
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     days = days if days is not None else (14.0 if quick else YEAR_DAYS)
     rep_days = 7.0 if rep_days is None else rep_days
-    protocols = compared_protocols(quick)
+    protocols = list(protocols) if protocols else compared_protocols(quick)
     n_rep = math.ceil(days / rep_days)
     keep = tuple(sorted({0, n_rep // 2, n_rep - 1}))
     workers = workers or min(len(protocols), os.cpu_count() or 1)
