@@ -152,16 +152,17 @@ def test_crash_during_initialization_names_the_fmi_function(crashy, tmpdirs):
 
 def test_hanging_fmu_times_out(crashy, tmpdirs):
     s = System(1.0)
-    # the timeout bounds every FMU call, start-up included: 2 s leaves room for a loaded machine
+    # the timeout bounds every FMU call, start-up included (a worker process importing
+    # numpy and fmpy): 5 s leaves room for a machine at a load of 10 on 2 cores
     s.add(FmuBlock("crashy", crashy, start={"mode": corpus.HANG, "fail_step": 3}, isolate=True,
-                   timeout=2.0))
+                   timeout=5.0))
     t0 = time.perf_counter()
     with pytest.raises(FmuError) as ei:
         s.run(10.0)
     elapsed = time.perf_counter() - t0
     e = ei.value
     assert (e.block, e.function, e.status, e.time) == ("crashy", "fmi2DoStep", "timeout", 3.0)
-    assert "did not return within 2 s at t = 3 s" in str(e)
+    assert "did not return within 5 s at t = 3 s" in str(e)
     assert len(e.result) == 4 and elapsed < 30.0
     assert _left_behind(tmpdirs) == []
 
