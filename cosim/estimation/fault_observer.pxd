@@ -22,4 +22,4 @@ cdef class SlidingModeFaultObserver(Typed):
                    L_over_phi=double, L=double, n_sub=long, ocv=double, mu=double,
                    q=double, f_hat=double, e=double, v=double, _=long)
     cpdef double advance(self, double dt, double I, double V_t, double T, double T_inf,
-                         double soc, double dI_R=*)
+                         double soc, double dI_R=*, double q_ext=*)

@@ -146,11 +146,14 @@ class SlidingModeFaultObserver(Typed, Block):
         return (0.0, self.T_hat, 0.0)
 
     def advance(self, dt: float, I: float, V_t: float, T: float, T_inf: float, soc: float,
-                dI_R: float = 0.0):
+                dI_R: float = 0.0, q_ext: float = 0.0):
         """Integrate Eqs. (8)-(9) over [t, t+dt) from the measurement T at t.
 
         ``dI_R`` [V] corrects the measured overpotential OCV - V_t when the current over
         the coming step differs from the one V_t was measured with: (I_new - I_meas) R_hat.
+        ``q_ext`` [W]: known heat into the cell besides Eq. (8)'s, e.g. the conduction from
+        its neighbours in a pack computed from their measured temperatures (0: the single
+        cell; the doubles are then those without the term).
         """
         T_hat = self.T_hat
         if T_hat != T_hat:
@@ -160,7 +163,7 @@ class SlidingModeFaultObserver(Typed, Block):
         hA, h_mcp, g_f, boundary_layer, L_over_phi, L, n_sub = self._step_k
         # heat of Eq. (8) from measurements: I (OCV(SOC_hat) - V_t) - I T mu(SOC_hat)
         ocv, mu = self.m.ocv_mu(soc)
-        q = I * (ocv - V_t + dI_R) - I * T * mu
+        q = I * (ocv - V_t + dI_R) - I * T * mu + q_ext
         f_hat = self.f_hat
         if boundary_layer:
             e = (T - T_hat) * L_over_phi
