@@ -26,6 +26,7 @@ _MODULES = {
     "threshold": "threshold",
     "foreign-plants": "foreign_plants",
     "aging-pybamm": "aging_pybamm",
+    "pack": "pack",
 }
 
 
