@@ -158,10 +158,13 @@ class PackCharger(Block):
     def start(self, t0: float, u: Sequence[float]):
         self.reset()
         N = self.n
-        T = list(u[1 + N:1 + 2 * N]) if u is not None and len(u) >= 1 + 3 * N else [self.m.T_ambient] * N
+        known = u is not None and len(u) >= 1 + 3 * N and all(math.isfinite(x) for x in u)
         for k in range(N):
-            self.estimators[k].start(t0, None)
-            self.observers[k].start(t0, (0.0, 0.0, T[k]))
+            self.estimators[k].start(t0, None)  # SOC from the first measured voltage
+            o = self.observers[k]
+            o.start(t0, (0.0, 0.0, u[1 + N + k] if known else self.m.T_ambient))
+            if not known:
+                o.T_hat = math.nan  # from the first measured temperature (advance)
         soc = [e.soc if e.soc == e.soc else 0.0 for e in self.estimators]
         return self._outputs(0.0, self.T_inf_nominal, MODE_CHARGE, [0.0] * N, soc)
 

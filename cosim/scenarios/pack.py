@@ -54,8 +54,10 @@ def spread(arr: PackArrangement, seed: int) -> dict[str, np.ndarray]:
 def build_system(arrangement: str, *, seed: int = 0, balance: bool = True,
                  fault_cell: int | None = None, fault_W: float = FAULT_W,
                  t_fault_s: float = T_FAULT_S, soc0: float = SOC_0,
-                 G_neighbour: float = G_NEIGHBOUR, charger_kw: dict | None = None):
-    """The closed loop: pack FMU + :class:`PackCharger`; returns (system, charger, arr)."""
+                 G_neighbour: float = G_NEIGHBOUR, charger_kw: dict | None = None,
+                 plant_start: dict | None = None):
+    """The closed loop: pack FMU + :class:`PackCharger`; returns (system, charger, arr).
+    ``plant_start``: further start values of the pack FMU (e.g. ``T`` per cell)."""
     from ..build import build_pack_fmu
     from ..fmu import FmuBlock
     from ..master import System
@@ -65,9 +67,9 @@ def build_system(arrangement: str, *, seed: int = 0, balance: bool = True,
     sp = spread(arr, seed)
     s = System(1.0)
     plant = FmuBlock("pack", build_pack_fmu(arr.name, "3.0"),
-                     start={**sp, "SOC": soc0, "G_neighbour": G_neighbour})
-    charger = PackCharger("charger", arr, balance=balance, G_neighbour=G_neighbour,
-                          soc_target=SOC_TARGET, **(charger_kw or {}))
+                     start={**sp, "SOC": soc0, "G_neighbour": G_neighbour, **(plant_start or {})})
+    kw = {"soc_target": SOC_TARGET, **(charger_kw or {})}
+    charger = PackCharger("charger", arr, balance=balance, G_neighbour=G_neighbour, **kw)
     s.add(charger)
     s.add(plant)
     for a, b in (("charger.I_cmd", "pack.I"), ("charger.I_cmd", "charger.I"),
