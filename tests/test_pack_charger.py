@@ -64,7 +64,7 @@ def test_per_cell_laws_and_pack_current_are_the_single_cell_laws():
 @pytest.fixture(scope="module")
 def cv_charge():
     """1p12s at 2C to a mean SOC of 0.99: the CV phase on the highest cell."""
-    s, ch, arr = study.build_system("1p12s", seed=5, charger_kw={"c_rate": 2.0,
+    s, ch, _ = study.build_system("1p12s", seed=5, charger_kw={"c_rate": 2.0,
                                                                 "soc_target": 0.99})
     return s.run(3 * 3600.0, stop=[("charger.phase", ">=", 2.0)]), ch
 
@@ -86,7 +86,7 @@ def test_pack_charge_derates_on_the_hottest_cell():
     the hottest cell's derating and no cell's measured T reaches T_max."""
     T0 = np.full(12, 273.15 + 43.5)
     T0[7] += 0.8
-    s, ch, arr = study.build_system("1p12s", seed=6, balance=False, plant_start={"T": T0},
+    s, ch, _ = study.build_system("1p12s", seed=6, balance=False, plant_start={"T": T0},
                                     charger_kw={"c_rate": 2.0})
     r = s.run(600.0)
     T, I = _arrays(r, "pack.T", "charger.I_cmd")

@@ -57,25 +57,28 @@ Outputs: ``I_cmd`` [A], ``T_inf_cmd`` [K], ``mode`` (1, 2), ``phase`` (0 CC, 1 C
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
 
-from ..blocks import Block
-from ..control.cccv import PHASE_CC, PHASE_CV, PHASE_DONE
-from ..control.cellmodel import DEFAULT_MODEL, CellModel
-from ..control.decision import MODE_CHARGE, DecisionMaker
-from ..control.fault_tolerant import FaultTolerantController
-from ..control.limits import CurrentLimiter
-from ..estimation.ekf import StateEstimator
-from ..estimation.fault_observer import SlidingModeFaultObserver
-from .arrangement import PackArrangement
+from cosim.blocks import Block
+from cosim.compiled import is_compiled
+from cosim.control.cellmodel import DEFAULT_MODEL, CellModel
+from cosim.control.decision import MODE_CHARGE, DecisionMaker
+from cosim.control.fault_tolerant import FaultTolerantController
+from cosim.control.limits import CurrentLimiter
+from cosim.estimation.ekf import StateEstimator
+from cosim.estimation.fault_observer import SlidingModeFaultObserver
+from cosim.pack.arrangement import PackArrangement
+from cosim.typed import Typed
 
-__all__ = ["PackCharger", "BAND_PERIODS"]
+__all__ = ["BAND_PERIODS", "PackCharger"]
 
 #: balancing hysteresis, in control periods of full bleed current (module docstring)
 BAND_PERIODS = 60.0
+#: phase codes of the ``phase`` output (those of cosim.control.cccv)
+PHASE_CC, PHASE_CV, PHASE_DONE = 0.0, 1.0, 2.0
+_INF = float("inf")
 
 
-class PackCharger(Block):
+class PackCharger(Typed, Block):
     """CC-CV pack charger with per-cell estimation, limits, balancing and fault location
     (module docstring).
 
@@ -120,6 +123,7 @@ class PackCharger(Block):
         self.balance_band = (model.theta0 * model.V_max / R_bleed * dt * BAND_PERIODS
                              if balance_band is None else balance_band)
         self.T_inf_nominal = model.T_ambient
+        self.n_parallel, self.n_series = Np, arr.n_series
         self.estimators = [StateEstimator(f"est[{k}]", model=model, period=period,
                                           **(estimator or {})) for k in range(N)]
         self.limiters = [CurrentLimiter(model, dt=dt) for _ in range(N)]
@@ -127,10 +131,14 @@ class PackCharger(Block):
                                                    f_th=f_th, **(observer or {}))
                           for k in range(N)]
         self.decision = DecisionMaker(f_th=f_th, period=period)
-        mode2_kw = dict(f_th=f_th)
+        mode2_kw = {"f_th": f_th}
         mode2_kw.update(mode2 or {})
         self.mode2 = FaultTolerantController(model=model, period=period, **mode2_kw)
-        self.neighbours = [tuple(arr.neighbours(k)) for k in range(N)]
+        # thermal neighbours, flat: cell k's are nb_flat[nb_start[k]:nb_start[k + 1]]
+        self.nb_start, self.nb_flat = [0], []
+        for k in range(N):
+            self.nb_flat += arr.neighbours(k)
+            self.nb_start.append(len(self.nb_flat))
         self.inputs = ("I", "V_t", "T", "I_cell")
         self.outputs = ("I_cmd", "T_inf_cmd", "mode", "phase", "fault_cell", "bleed", "f_hat",
                         "SOC_hat")
@@ -155,7 +163,7 @@ class PackCharger(Block):
         for lim in self.limiters:
             lim.reset()
 
-    def start(self, t0: float, u: Sequence[float]):
+    def start(self, t0, u):
         self.reset()
         N = self.n
         known = u is not None and len(u) >= 1 + 3 * N and all(math.isfinite(x) for x in u)
@@ -165,96 +173,118 @@ class PackCharger(Block):
             o.start(t0, (0.0, 0.0, u[1 + N + k] if known else self.m.T_ambient))
             if not known:
                 o.T_hat = math.nan  # from the first measured temperature (advance)
-        soc = [e.soc if e.soc == e.soc else 0.0 for e in self.estimators]
-        return self._outputs(0.0, self.T_inf_nominal, MODE_CHARGE, [0.0] * N, soc)
+        return ([0.0, self.T_inf_nominal, MODE_CHARGE, self.phase, -1.0] + [0.0] * (2 * N)
+                + [self.m.soc_from_ocv(0.5 * (self.m.V_min + self.m.V_max))] * N)
 
-    def _outputs(self, I_cmd, T_inf, mode, f_hat, soc):
-        return [I_cmd, T_inf, mode, self.phase, float(self.fault_cell), *self.bleed, *f_hat, *soc]
+    @property
+    def compiled(self) -> bool:
+        """True if the pack charger runs compiled (:mod:`cosim.compiled`)."""
+        return is_compiled(PackCharger)
 
     # ---- one tick ----------------------------------------------------------------------
-    def step(self, t: float, dt: float, u: Sequence[float]):
+    def step(self, t, dt, u):
         N = self.n
-        Np = self.arr.n_parallel
+        Np = self.n_parallel
         I = u[0]
-        V = u[1:1 + N]
-        T = u[1 + N:1 + 2 * N]
-        Ic = u[1 + 2 * N:1 + 3 * N]
-        if not all(math.isfinite(x) for x in u):
-            bad = [i for i, x in enumerate(u) if not math.isfinite(x)]
-            raise ValueError(f"PackCharger {self.name!r}: non-finite measurement at t = {t} s "
-                             f"(input slots {bad[:5]}: I, V_t[0..{N - 1}], T[...], I_cell[...])")
-        ests, lims, obs = self.estimators, self.limiters, self.observers
-        soc = [0.0] * N
-        vc = [0.0] * N
-        th = [0.0] * N
-        R = [0.0] * N
+        for k in range(3 * N + 1):
+            x = u[k]
+            if x != x or x - x != 0.0:
+                self._refuse(t, u)
+        ests, obs = self.estimators, self.observers
+        # 1. every cell's estimator on its branch current and voltage
         for k in range(N):
             e = ests[k]
-            e.update(dt, Ic[k], V[k])
-            soc[k], vc[k], th[k], R[k] = e.soc, e.v_c, e.theta, e.R
-        # split slopes dI_cell/dI from R_hat and the bleed switches in force
-        slope = self.slope
+            e.update(dt, u[1 + 2 * N + k], u[1 + k])
+        # 2. split slopes dI_cell/dI from R_hat and the bleed switches in force
+        slope, bleed = self.slope, self.bleed
         Gb = self.G_bleed
-        for g in range(self.arr.n_series):
+        for g in range(self.n_series):
             k0 = g * Np
             Gs = 0.0
             gb = 0.0
             for k in range(k0, k0 + Np):
-                Gs += 1.0 / R[k]
-                gb += self.bleed[k] * Gb
+                e = ests[k]
+                Gs += 1.0 / e.R
+                b = bleed[k]
+                gb += b * Gb
             for k in range(k0, k0 + Np):
-                slope[k] = (1.0 / R[k]) / (Gs + gb) if (Np > 1 or gb > 0.0) else 1.0
-        f_hat = [o.f_hat for o in obs]
-        worst = max(range(N), key=f_hat.__getitem__)
-        mode = self.decision.decide(t, f_hat[worst])
+                e = ests[k]
+                slope[k] = (1.0 / e.R) / (Gs + gb) if (Np > 1 or gb > 0.0) else 1.0
+        # 3. decision on the largest fault estimate; the first cell above f_th is located
+        worst = 0
+        f_max = -_INF
+        for k in range(N):
+            o = obs[k]
+            if o.f_hat > f_max:
+                f_max = o.f_hat
+                worst = k
+        mode = self.decision.decide(t, f_max)
         if mode != MODE_CHARGE and self.fault_cell < 0:
             self.fault_cell = worst
             self.t_located = t
         if mode == MODE_CHARGE:
-            I_cmd = self._charge(I, V, T, Ic, soc, vc, th, R, slope)
+            I_cmd = self._charge(I, u)
             T_inf = self.T_inf_nominal
             if self.balance and self.phase != PHASE_DONE:
-                self._balance(soc)
+                self._balance()
             else:
-                self.bleed = [0.0] * N
+                for k in range(N):
+                    bleed[k] = 0.0
         else:
-            self.bleed = [0.0] * N
-            I_cmd, T_inf = self._fault_tolerant(I, V, T, Ic, soc, vc, th, R, slope, f_hat)
-        # observers over [t, t + dt) with the commands just decided (as the single stack)
+            for k in range(N):
+                bleed[k] = 0.0
+            I_cmd, T_inf = self._fault_tolerant(I, u)
+        # 4. observers over [t, t + dt) with the commands just decided (as the single stack)
         Gn = self.G_neighbour
-        nb = self.neighbours
+        nb_start, nb_flat = self.nb_start, self.nb_flat
         dI = I_cmd - I
+        out = [I_cmd, T_inf, mode, self.phase, float(self.fault_cell)] + bleed + [0.0] * (2 * N)
         for k in range(N):
-            Ik = Ic[k] + slope[k] * dI
+            e = ests[k]
+            Ic = u[1 + 2 * N + k]
+            Tk = u[1 + N + k]
+            s = slope[k]
+            Ik = Ic + s * dI
             q = 0.0
             if Gn != 0.0:
-                Tk = T[k]
-                for n in nb[k]:
-                    q += Gn * (T[n] - Tk)
-            obs[k].advance(dt, Ik, V[k], T[k], T_inf, soc[k], (Ik - Ic[k]) * R[k], q)
-        return self._outputs(I_cmd, T_inf, mode, f_hat, soc)
+                for j in range(nb_start[k], nb_start[k + 1]):
+                    n = nb_flat[j]
+                    q += Gn * (u[1 + N + n] - Tk)
+            o = obs[k]
+            out[5 + N + k] = o.f_hat
+            out[5 + 2 * N + k] = e.soc
+            o.advance(dt, Ik, u[1 + k], Tk, T_inf, e.soc, (Ik - Ic) * e.R, q)
+        return out
 
-    def _charge(self, I, V, T, Ic, soc, vc, th, R, slope) -> float:
-        """Pack current of CC-CV: the weakest cell's bound (module docstring)."""
-        lims = self.limiters
+    def _refuse(self, t, u):
         N = self.n
-        if self.phase == PHASE_DONE:
-            for k in range(N):  # keep the bounds' measured history current
-                lims[k].charge_bound(Ic[k], V[k], T[k], soc[k], vc[k], th[k], R[k])
-            return 0.0
-        lo = -math.inf
-        hold = -math.inf
+        bad = [i for i in range(len(u)) if not math.isfinite(u[i])]
+        raise ValueError(f"PackCharger {self.name!r}: non-finite measurement at t = {t} s "
+                         f"(input slots {bad[:5]} of I, V_t[0..{N - 1}], T[...], I_cell[...])")
+
+    def _charge(self, I, u):
+        """Pack current of CC-CV: the weakest cell's bound (module docstring)."""
+        N = self.n
+        ests, lims, slope = self.estimators, self.limiters, self.slope
+        lo = -_INF
+        hold = -_INF
+        soc_sum = 0.0
         for k in range(N):
+            e = ests[k]
             lim = lims[k]
-            lo_k = lim.charge_bound(Ic[k], V[k], T[k], soc[k], vc[k], th[k], R[k])
+            Ic = u[1 + 2 * N + k]
+            lo_k = lim.charge_bound(Ic, u[1 + k], u[1 + N + k], e.soc, e.v_c, e.theta, e.R)
             s = slope[k]
-            b = I + (lo_k - Ic[k]) / s
+            b = I + (lo_k - Ic) / s
             if b > lo:
                 lo = b
-            h = I + (lim.i_hold - Ic[k]) / s
+            h = I + (lim.i_hold - Ic) / s
             if h > hold:
                 hold = h
-        if sum(soc) / N >= self.soc_target:
+            soc_sum += e.soc
+        if self.phase == PHASE_DONE:
+            return 0.0  # the bounds above keep their measured history current
+        if soc_sum / N >= self.soc_target:
             self.phase = PHASE_DONE
             return 0.0
         lo = lo if lo < 0.0 else 0.0
@@ -267,30 +297,51 @@ class PackCharger(Block):
             return 0.0
         return cmd
 
-    def _balance(self, soc) -> None:
-        """Bleed every group whose SOC estimate exceeds the lowest group's by the band."""
-        Np = self.arr.n_parallel
-        G = self.arr.n_series
-        sg = [sum(soc[g * Np:(g + 1) * Np]) / Np for g in range(G)]
-        low = min(sg)
-        band = self.balance_band
-        bleed = self.bleed
+    def _balance(self):
+        """Bleed every group whose SOC estimate exceeds the lowest group's by the band;
+        hysteresis: on above the band, off when back at the lowest group."""
+        Np = self.n_parallel
+        G = self.n_series
+        ests, bleed = self.estimators, self.bleed
+        sg = [0.0] * G
+        low = _INF
         for g in range(G):
-            on = bleed[g * Np] > 0.0
-            # hysteresis: switch on above the band, off when back at the lowest group
-            on = sg[g] - low > (0.0 if on else band)
+            x = 0.0
+            for k in range(g * Np, (g + 1) * Np):
+                e = ests[k]
+                x += e.soc
+            x = x / Np
+            sg[g] = x
+            if x < low:
+                low = x
+        band = self.balance_band
+        for g in range(G):
+            b = bleed[g * Np]
+            x = sg[g]
+            on = x - low > (0.0 if b > 0.0 else band)
             for k in range(g * Np, (g + 1) * Np):
                 bleed[k] = 1.0 if on else 0.0
 
-    def _fault_tolerant(self, I, V, T, Ic, soc, vc, th, R, slope, f_hat):
+    def _fault_tolerant(self, I, u):
         """Algorithm 1 on the located cell; its cell current through the split, within
         every cell's V_min bound."""
+        N = self.n
+        ests, lims, slope = self.estimators, self.limiters, self.slope
         k = self.fault_cell
-        I_k, T_inf = self.mode2.command(Ic[k], V[k], T[k], soc[k], vc[k], th[k], R[k], f_hat[k])
-        I_cmd = I + (I_k - Ic[k]) / slope[k] if I_k > 0.0 else 0.0
-        for j in range(self.n):
-            hi = self.limiters[j].discharge_bound(Ic[j], V[j], soc[j], vc[j], th[j], R[j])
-            b = I + (hi - Ic[j]) / slope[j]
+        e = ests[k]
+        o = self.observers[k]
+        Ic = u[1 + 2 * N + k]
+        I_k, T_inf = self.mode2.command(Ic, u[1 + k], u[1 + N + k], e.soc, e.v_c, e.theta,
+                                        e.R, o.f_hat)
+        s = slope[k]
+        I_cmd = I + (I_k - Ic) / s if I_k > 0.0 else 0.0
+        for j in range(N):
+            e = ests[j]
+            lim = lims[j]
+            Ic = u[1 + 2 * N + j]
+            hi = lim.discharge_bound(Ic, u[1 + j], e.soc, e.v_c, e.theta, e.R)
+            s = slope[j]
+            b = I + (hi - Ic) / s
             if b < I_cmd:
                 I_cmd = b
         return (I_cmd if I_cmd > 0.0 else 0.0), T_inf

@@ -17,7 +17,6 @@ time series ``pack_<case>.csv`` into ``out``.
 """
 from __future__ import annotations
 
-import json
 import time
 from pathlib import Path
 
@@ -117,7 +116,7 @@ def fault_case(seed: int, fault_cell: int | None, arrangement: str = "1p12s",
                t_end_s: float | None = None) -> dict:
     """A charge with a FAULT_W fault in ``fault_cell`` from T_FAULT_S (None: no fault;
     then the whole charge); where and when the charger located a fault."""
-    s, charger, arr = build_system(arrangement, seed=seed, fault_cell=fault_cell)
+    s, charger, _ = build_system(arrangement, seed=seed, fault_cell=fault_cell)
     if t_end_s is None:
         t_end_s = _FAULT_RUN_S if fault_cell is not None else T_MAX_S
     stop = [("charger.phase", ">=", 2.0)] if fault_cell is None else None
