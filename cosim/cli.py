@@ -23,7 +23,8 @@ from .extras import EXTRAS, STUDY_EXTRAS, MissingExtra, require, study_extras
 from .resources import ResourceError
 
 BENCHMARKS = ("bench_plant", "bench_master", "bench_control", "bench_studies", "bench_sweep", "bench_isolation",
-              "bench_controller_fmu", "bench_identify", "bench_stiff", "bench_pack")
+              "bench_controller_fmu", "bench_identify", "bench_stiff", "bench_pack",
+              "bench_pack_charger")
 
 #: one line per study for ``cosim run --help`` (the keys are cosim.scenarios.STUDIES)
 STUDY_HELP = {

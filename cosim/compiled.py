@@ -59,7 +59,7 @@ from pathlib import Path
 #: the compiled modules, in dependency order (each cimports only modules before it)
 MODULES = ("cosim.typed", "cosim.control.cellmodel", "cosim.control.limits",
            "cosim.control.decision", "cosim.control.lq", "cosim.estimation.ekf",
-           "cosim.estimation.fault_observer", "cosim.control.stack")
+           "cosim.estimation.fault_observer", "cosim.control.stack", "cosim.pack.charger")
 #: Cython compiler directives of every module
 DIRECTIVES = {"language_level": "3", "cdivision": "False", "boundscheck": "True",
               "wraparound": "True", "annotation_typing": "False", "auto_pickle": "False",

@@ -28,8 +28,8 @@ def test_per_cell_laws_and_pack_current_are_the_single_cell_laws():
     a stand-alone single-cell StateEstimator fed the cell's recorded branch current and
     voltage, and the pack current is, bit for bit, the CC-CV law over the stand-alone
     single-cell CurrentLimiters' bounds mapped through the split (numpy here)."""
-    s, ch, arr = study.build_system("2p3s", seed=4, charger_kw={"c_rate": 2.0,
-                                                                "soc_target": 0.6})
+    s, ch, arr = study.build_system("2p3s", seed=4, record=None,
+                                    charger_kw={"c_rate": 2.0, "soc_target": 0.6})
     r = s.run(900.0)
     V, T, Ic, I_in, I_cmd, soc_hat, bleed, phase = _arrays(
         r, "charger.V_t", "charger.T", "charger.I_cell", "charger.I", "charger.I_cmd",

@@ -39,6 +39,10 @@ LOCATE_WITHIN_S = 60.0
 N_PLACEMENTS = 20
 T_MAX_S = 3.0 * 3600.0
 _FAULT_RUN_S = T_FAULT_S + 120.0
+#: what the study records of the closed loop
+RECORDED = ("pack.SOC", "pack.V_t", "pack.T", "charger.I_cmd", "charger.phase",
+            "charger.mode", "charger.fault_cell", "charger.SOC_hat", "charger.bleed",
+            "charger.f_hat")
 
 
 def spread(arr: PackArrangement, seed: int) -> dict[str, np.ndarray]:
@@ -54,9 +58,10 @@ def build_system(arrangement: str, *, seed: int = 0, balance: bool = True,
                  fault_cell: int | None = None, fault_W: float = FAULT_W,
                  t_fault_s: float = T_FAULT_S, soc0: float = SOC_0,
                  G_neighbour: float = G_NEIGHBOUR, charger_kw: dict | None = None,
-                 plant_start: dict | None = None):
+                 plant_start: dict | None = None, record: tuple[str, ...] | None = RECORDED):
     """The closed loop: pack FMU + :class:`PackCharger`; returns (system, charger, arr).
-    ``plant_start``: further start values of the pack FMU (e.g. ``T`` per cell)."""
+    ``plant_start``: further start values of the pack FMU (e.g. ``T`` per cell);
+    ``record``: the signals recorded (None: every port)."""
     from ..build import build_pack_fmu
     from ..fmu import FmuBlock
     from ..master import System
@@ -66,7 +71,8 @@ def build_system(arrangement: str, *, seed: int = 0, balance: bool = True,
     sp = spread(arr, seed)
     s = System(1.0)
     plant = FmuBlock("pack", build_pack_fmu(arr.name, "3.0"),
-                     start={**sp, "SOC": soc0, "G_neighbour": G_neighbour, **(plant_start or {})})
+                     start={**sp, "SOC": soc0, "G_neighbour": G_neighbour, **(plant_start or {})},
+                     outputs=("V_t", "T", "SOC", "I_cell", "V_pack"))
     kw = {"soc_target": SOC_TARGET, **(charger_kw or {})}
     charger = PackCharger("charger", arr, balance=balance, G_neighbour=G_neighbour, **kw)
     s.add(charger)
@@ -76,6 +82,11 @@ def build_system(arrangement: str, *, seed: int = 0, balance: bool = True,
                  ("pack.V_t", "charger.V_t"), ("pack.T", "charger.T"),
                  ("pack.I_cell", "charger.I_cell")):
         s.connect(a, b)
+    if record is not None:
+        per_cell = {"pack.SOC", "pack.V_t", "pack.T", "charger.SOC_hat", "charger.bleed",
+                    "charger.f_hat"}
+        s.record([x for name in record for x in (
+            [f"{name}[{k}]" for k in range(arr.n_cells)] if name in per_cell else [name])])
     if fault_cell is not None:
         f = np.zeros(arr.n_cells)
         f[fault_cell] = fault_W
@@ -143,17 +154,21 @@ def placements(n: int, arrangement: str = "1p12s", seed: int = 2025) -> list[tup
 
 
 def _figure(series: dict, title: str, path: Path) -> None:
+    """Pack current and the cell spread: SOC and V_t of each cell about the pack mean
+    (the spread is a few per cent of the level), T of each cell."""
     from .. import plots
 
     fig, axes = plots.panels(4, title=title)
     t = series["t"] / 60.0
-    for ax, key, scale, ylabel in ((axes[0], "I", 1.0, "I pack [A]"),
-                                   (axes[1], "SOC", 1.0, "SOC per cell"),
-                                   (axes[2], "V_t", 1.0, "V_t per cell [V]"),
-                                   (axes[3], "T", 1.0, "T per cell [K]")):
-        y = series[key]
-        ax.plot(t, y * scale, lw=0.6)
-        ax.set_ylabel(ylabel, fontsize=8)
+    soc, V, T = series["SOC"], series["V_t"], series["T"]
+    axes[0].plot(t, series["I"], lw=0.8)
+    axes[0].set_ylabel("I pack [A]", fontsize=8)
+    axes[1].plot(t, 100.0 * (soc - soc.mean(axis=1, keepdims=True)), lw=0.5)
+    axes[1].set_ylabel("SOC - mean [%]", fontsize=8)
+    axes[2].plot(t, 1e3 * (V - V.mean(axis=1, keepdims=True)), lw=0.5)
+    axes[2].set_ylabel("V_t - mean [mV]", fontsize=8)
+    axes[3].plot(t, T - 273.15, lw=0.5)
+    axes[3].set_ylabel("T per cell [C]", fontsize=8)
     axes[-1].set_xlabel("t [min]")
     plots.save(fig, path)
 
@@ -186,7 +201,7 @@ def run(out: Path, quick: bool = False) -> dict:
             charges[case] = fig
             _figure(series, f"{name}, CC-CV 1C {SOC_0} -> {SOC_TARGET}, "
                     f"{'with' if balance else 'without'} balancing", out / f"pack_spread_{case}.png")
-            _csv(series, out / f"pack_{case}.csv")
+            _csv(series, out / f"pack_{case}.csv", every=10 if series["SOC"].shape[1] <= 12 else 60)
             write_summary(out, {"charges": charges})  # keep what is done
     for name in ARRANGEMENTS:
         a, b = charges[f"{name}_unbalanced"], charges[f"{name}_balanced"]
