@@ -146,3 +146,33 @@ def test_committed_results_meet_the_acceptance():
         assert c["done"] and c["V_t_max_over_limit_mV"] <= 2.0 and c["T_max_K"] < c["T_limit_K"]
     assert s["charges"]["1p12s_balanced"]["soc_spread_ratio"] <= 1 / 3
     assert s["charges"]["4p24s_balanced"]["group_soc_spread_ratio"] <= 1 / 3
+
+
+def _charger_ticks(n: int) -> tuple:
+    """A 2p3s charger with coupling over n ticks of synthetic measurements (a charge, a
+    hot cell that trips Mode 2); its outputs and whether it ran compiled."""
+    ch = PackCharger("pc", "2p3s", G_neighbour=0.05)
+    N = ch.n
+    rng = np.random.default_rng(11)
+    ch.start(0.0, None)
+    I, rows = 0.0, []
+    for i in range(n):
+        T = 298.15 + 0.1 * max(i - 100, 0) * (np.arange(N) == 4) + 0.05 * rng.standard_normal(N)
+        V = 3.30 + 2e-5 * i + 1e-3 * rng.standard_normal(N)
+        u = [I, *V.tolist(), *T.tolist(), *([I / 2] * N)]
+        out = ch.step(float(i), 1.0, u)
+        I = out[0]
+        rows.append(out)
+    return np.array(rows), ch.compiled
+
+
+def test_compiled_and_python_charger_give_the_same_doubles(pure_python):
+    from cosim import compiled
+
+    if not compiled.available():
+        pytest.skip(f"the compiled stack is unavailable: {compiled.unavailable_reason()}")
+    here, was = _charger_ticks(400)
+    there, now = pure_python.call(_charger_ticks, 400)
+    assert was is True and now is False
+    assert (here[:, 2] == 2.0).any() and here[-1, 4] == 4.0  # Mode 2, hot cell 4 located
+    assert here.tobytes() == there.tobytes()
