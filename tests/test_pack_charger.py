@@ -37,7 +37,7 @@ def test_per_cell_laws_and_pack_current_are_the_single_cell_laws():
     N, Np = arr.n_cells, arr.n_parallel
     assert bleed.max() == 1.0 and np.ptp(Ic[-1]) > 0.01  # bleeding and an uneven split
     ests = [StateEstimator(model=ch.m, period=1.0) for _ in range(N)]
-    lims = [CurrentLimiter(ch.m, dt=1.0) for _ in range(N)]
+    lims = [CurrentLimiter(ch.m, dt=1.0, sigma_V=ch.sigma_V_trend) for _ in range(N)]
     for e in ests:
         e.start(0.0, None)
     checked = 0
@@ -69,25 +69,29 @@ def cv_charge():
     return s.run(3 * 3600.0, stop=[("charger.phase", ">=", 2.0)]), ch
 
 
-def test_pack_cccv_holds_every_cells_measured_voltage(cv_charge):
+def test_pack_cccv_holds_every_cells_voltage(cv_charge):
+    """Every cell's true V_t within V_max + 2 mV (the measured one carries 1 mV noise)."""
     r, ch = cv_charge
     V, phase, I = _arrays(r, "pack.V_t", "charger.phase", "charger.I_cmd")
     v_max = ch.limiters[0].v_limit
     assert (phase == 1.0).sum() > 30  # a real CV phase
     assert V.max() <= v_max + 2e-3, V.max() - v_max
-    # CV regulates on the highest cell: it sits within 3 mV of V_max when the pack current
-    # has tapered to half the CC current
-    i = np.flatnonzero((phase == 1.0) & (I > 0.5 * ch.I_cc))[0]
-    assert V[i].max() > v_max - 3e-3
+    # the CV phase brings the highest cell to V_max (within 3 mV) and the pack current
+    # tapers below half the CC current: regulated on the highest cell, not the mean
+    cv = phase == 1.0
+    assert V[cv].max() > v_max - 3e-3
+    assert (I[cv] > 0.5 * ch.I_cc).any()
+    assert V[cv].mean(axis=1).max() < V[cv].max()
 
 
 def test_pack_charge_derates_on_the_hottest_cell():
     """Cells started at 43.5 C (limit 45 C, derating band 3 K): the pack current follows
-    the hottest cell's derating and no cell's measured T reaches T_max."""
+    the hottest cell's derating and no cell's T reaches T_max (exact sensors: the
+    derating acts on the measured T, compared here with the plant's)."""
     T0 = np.full(12, 273.15 + 43.5)
     T0[7] += 0.8
     s, ch, _ = study.build_system("1p12s", seed=6, balance=False, plant_start={"T": T0},
-                                    charger_kw={"c_rate": 2.0})
+                                  charger_kw={"c_rate": 2.0}, noise=False)
     r = s.run(600.0)
     T, I = _arrays(r, "pack.T", "charger.I_cmd")
     T_max = ch.limiters[0].T_max
@@ -109,9 +113,10 @@ def test_balancing_cuts_the_final_soc_spread_to_a_third():
         assert not c["false_alarm"]
 
 
-@pytest.mark.parametrize("seed,cell", study.placements(3))
-def test_a_5W_fault_is_located_in_its_cell(seed, cell):
-    f = study.fault_case(seed, cell)
+@pytest.mark.parametrize("seed,cell,t_fault", study.placements(3))
+def test_a_5W_fault_is_located_in_its_cell(seed, cell, t_fault):
+    """Random cell, random onset, sensor noise (the study's placements)."""
+    f = study.fault_case(seed, cell, t_fault_s=t_fault)
     assert f["correct"] and not f["false_alarm"], f
     assert f["delay_s"] <= study.LOCATE_WITHIN_S
 
@@ -139,13 +144,19 @@ def test_committed_results_meet_the_acceptance():
     """results/pack/summary.json of the full ``cosim run pack``."""
     s = json.loads((RESULTS / "summary.json").read_text())
     assert not s["quick"]
-    fl = s["fault_location"]
-    assert fl["n_placements"] == 20 and fl["n_located"] == 20 and fl["delay_max_s"] <= 60.0
-    assert fl["n_no_fault_packs"] == 20 and fl["n_false_alarms"] == 0
+    for name in study.ARRANGEMENTS:
+        fl = s["fault_location"][name]
+        assert fl["n_placements"] == 20 and fl["n_located"] == 20, name
+        assert fl["delay_max_s"] <= 60.0
+        assert fl["n_no_fault_packs"] == 20 and fl["n_false_alarms"] == 0
+        assert s["charges"][f"{name}_full"]["cv_phase_s"] > 0  # a CV phase, V_max reached
     for c in s["charges"].values():
         assert c["done"] and c["V_t_max_over_limit_mV"] <= 2.0 and c["T_max_K"] < c["T_limit_K"]
+        assert not c["false_alarm"]
     assert s["charges"]["1p12s_balanced"]["soc_spread_ratio"] <= 1 / 3
     assert s["charges"]["4p24s_balanced"]["group_soc_spread_ratio"] <= 1 / 3
+    m2 = s["mode2"]
+    assert m2["located_cell"] == m2["fault_cell"] and m2["mode_final"] == 2.0
 
 
 def _charger_ticks(n: int) -> tuple:

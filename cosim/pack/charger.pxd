@@ -16,7 +16,7 @@ cdef class PackCharger(Typed):
     cdef public DecisionMaker decision
     cdef public long n, n_parallel, n_series, fault_cell
     cdef public double I_cc, I_cut, soc_target, G_bleed, G_neighbour, balance_band
-    cdef public double T_inf_nominal, phase, t_located
+    cdef public double T_inf_nominal, phase, t_located, sigma_V, sigma_V_trend
     cdef public bint balance
     cdef public list estimators, limiters, observers, nb_start, nb_flat, bleed, slope
 

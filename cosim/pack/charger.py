@@ -63,19 +63,40 @@ from cosim.compiled import is_compiled
 from cosim.control.cellmodel import DEFAULT_MODEL, CellModel
 from cosim.control.decision import MODE_CHARGE, DecisionMaker
 from cosim.control.fault_tolerant import FaultTolerantController
-from cosim.control.limits import CurrentLimiter
+from cosim.control.limits import SIGMA_V, SIGNIFICANCE, CurrentLimiter
 from cosim.estimation.ekf import StateEstimator
 from cosim.estimation.fault_observer import SlidingModeFaultObserver
 from cosim.pack.arrangement import PackArrangement
 from cosim.typed import Typed
 
-__all__ = ["BAND_PERIODS", "PackCharger"]
+__all__ = ["BAND_PERIODS", "PackCharger", "trend_sigma"]
 
 #: balancing hysteresis, in control periods of full bleed current (module docstring)
 BAND_PERIODS = 60.0
 #: phase codes of the ``phase`` output (those of cosim.control.cccv)
 PHASE_CC, PHASE_CV, PHASE_DONE = 0.0, 1.0, 2.0
 _INF = float("inf")
+
+
+def trend_sigma(sigma_V: float, n_channels: int) -> float:
+    """The voltage noise [V] the cells' trend bounds are designed for when the pack
+    current is the least of ``n_channels`` independent voltage measurements' bounds.
+
+    A single cell's trend bound counts a measured approach as current-driven beyond
+    SIGNIFICANCE (2) standard deviations of its noise: a false positive in 2.3 % of the
+    periods. The pack takes the smallest of n channels' bounds, so one false positive
+    of any channel throttles the pack: n times as often. Keeping the pack's rate at the
+    single cell's (Sidak: each channel at 1 - (1 - p)^(1/n)) puts the threshold at z_n
+    standard deviations, i.e. the single-cell law with sigma_V * z_n / SIGNIFICANCE
+    (1.0 for n = 1; 1.54 for 24 groups)."""
+    if n_channels <= 1:
+        return sigma_V
+    from statistics import NormalDist
+
+    nd = NormalDist()
+    p = 1.0 - nd.cdf(SIGNIFICANCE)
+    z = nd.inv_cdf((1.0 - p) ** (1.0 / n_channels))
+    return sigma_V * z / SIGNIFICANCE
 
 
 class PackCharger(Typed, Block):
@@ -101,6 +122,7 @@ class PackCharger(Typed, Block):
                  soc_target: float = 0.95, cutoff_c_rate: float = 0.05, balance: bool = True,
                  R_bleed: float = 33.0, G_neighbour: float = 0.0,
                  balance_band: float | None = None, f_th: float = 2.0,
+                 sigma_V: float = SIGMA_V,
                  estimator: dict | None = None, observer: dict | None = None,
                  mode2: dict | None = None):
         super().__init__(name, period)
@@ -126,7 +148,10 @@ class PackCharger(Typed, Block):
         self.n_parallel, self.n_series = Np, arr.n_series
         self.estimators = [StateEstimator(f"est[{k}]", model=model, period=period,
                                           **(estimator or {})) for k in range(N)]
-        self.limiters = [CurrentLimiter(model, dt=dt) for _ in range(N)]
+        self.sigma_V = sigma_V
+        self.sigma_V_trend = trend_sigma(sigma_V, arr.n_series)
+        self.limiters = [CurrentLimiter(model, dt=dt, sigma_V=self.sigma_V_trend)
+                         for _ in range(N)]
         self.observers = [SlidingModeFaultObserver(f"obs[{k}]", model=model, period=period,
                                                    f_th=f_th, **(observer or {}))
                           for k in range(N)]
