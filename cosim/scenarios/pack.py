@@ -156,6 +156,7 @@ def charge_case(arrangement: str, *, balance: bool, seed: int = 0,
     t = np.asarray(r["time"])
     soc, V, T = (np.asarray(r[f"pack.{x}"]) for x in ("SOC", "V_t", "T"))
     V_meas = np.asarray(r["sensors.V_t_meas"])
+    soc_hat = np.asarray(r["charger.SOC_hat"])
     phase = np.asarray(r["charger.phase"])
     Np = arr.n_parallel
     group_soc = soc.reshape(len(t), arr.n_series, Np).mean(axis=2)
@@ -173,8 +174,10 @@ def charge_case(arrangement: str, *, balance: bool, seed: int = 0,
         "soc_spread_final": float(np.ptp(soc[-1])),
         "group_soc_spread_final": float(np.ptp(group_soc[-1])),
         "soc_spread_within_groups_final": float(np.ptp(soc[-1].reshape(-1, Np), axis=1).max()),
-        "soc_hat_error_max_final": float(np.abs(np.asarray(r["charger.SOC_hat"])[-1]
-                                                - soc[-1]).max()),
+        "soc_hat_error_max_final": float(np.abs(soc_hat[-1] - soc[-1]).max()),
+        # range over the groups of the group-mean SOC estimate error, mean over the charge
+        "group_soc_hat_error_spread": float(np.ptp(
+            soc_hat.reshape(len(t), arr.n_series, Np).mean(axis=2) - group_soc, axis=1).mean()),
         "bleed_duty_mean": float(np.asarray(r["charger.bleed"]).mean()),
         "f_hat_max_W": float(np.asarray(r["charger.f_hat"]).max()),
         "false_alarm": bool(charger.fault_cell >= 0),
@@ -265,7 +268,8 @@ def run(out: Path, quick: bool = False) -> dict:
     charges = {}
     cases = [(name, balance, SOC_TARGET, "balanced" if balance else "unbalanced")
              for name in ARRANGEMENTS for balance in (False, True)]
-    cases += [(name, True, SOC_FULL, "full") for name in ARRANGEMENTS]
+    cases += [(name, balance, SOC_FULL, "full" if balance else "full_unbalanced")
+              for name in ARRANGEMENTS for balance in (False, True)]
     for name, balance, target, tag in cases:
         case = f"{name}_{tag}"
         fig, series = charge_case(name, balance=balance, soc_target=target)
@@ -275,9 +279,10 @@ def run(out: Path, quick: bool = False) -> dict:
         _csv(series, out / f"pack_{case}.csv", every=10 if series["SOC"].shape[1] <= 12 else 60)
         write_summary(out, {"charges": charges})  # keep what is done
     for name in ARRANGEMENTS:
-        a, b = charges[f"{name}_unbalanced"], charges[f"{name}_balanced"]
-        for key in ("soc_spread_final", "group_soc_spread_final"):
-            b[key.replace("_final", "_ratio")] = b[key] / a[key]
+        for off, on in (("unbalanced", "balanced"), ("full_unbalanced", "full")):
+            a, b = charges[f"{name}_{off}"], charges[f"{name}_{on}"]
+            for key in ("soc_spread_final", "group_soc_spread_final"):
+                b[key.replace("_final", "_ratio")] = b[key] / a[key]
     location = {}
     for name in ARRANGEMENTS:
         faults = [fault_case(seed, cell, name, t_fault_s=t_f)
@@ -307,14 +312,16 @@ def run(out: Path, quick: bool = False) -> dict:
              c["charge_time_s"], c["cv_phase_s"], c["V_t_max_over_limit_mV"],
              c["V_t_meas_max_over_limit_mV"], c["T_max_K"] - 273.15, c["soc_final_mean"],
              c["soc_spread_final"], c["group_soc_spread_final"]] for c in charges.values()]
+    est_err = 100.0 * charges["4p24s_balanced"]["group_soc_hat_error_spread"]
     text_charge = markdown_table(
         ["pack", "balancing", "target", "charge time [s]", "CV phase [s]",
          "max V_t - V_max [mV]", "measured [mV]", "max T [C]", "final mean SOC",
          "final SOC spread (cells)", "(groups)"], rows,
         [None, None, ".2f", ".0f", ".0f", ".2f", ".2f", ".2f", ".4f", ".4f", ".4f"])
     figs = "\n".join(f"![{c}](pack_spread_{c}.png)" for c in charges)
-    ratios = ", ".join(f"{n}: {charges[n + '_balanced']['soc_spread_ratio']:.3f} (cells), "
-                       f"{charges[n + '_balanced']['group_soc_spread_ratio']:.3f} (groups)"
+    ratios = "; ".join(f"{n} to {target}: {charges[n + tag]['soc_spread_ratio']:.3f} (cells), "
+                       f"{charges[n + tag]['group_soc_spread_ratio']:.3f} (groups)"
+                       for tag, target in (("_balanced", SOC_TARGET), ("_full", SOC_FULL))
                        for n in ARRANGEMENTS)
     loc_rows = [[n, location[n]["n_located"], location[n]["n_placements"],
                  location[n]["delay_mean_s"], location[n]["delay_max_s"],
@@ -335,7 +342,12 @@ def run(out: Path, quick: bool = False) -> dict:
             f"Final SOC spread with / without balancing: {ratios}. The cells of a parallel "
             f"group share their terminals: balancing acts on the groups (series positions) "
             f"only; the spread within a group is the parallel cells' own (their OCV is "
-            f"nearly flat, so one group voltage leaves SOC differences).\n\n{figs}")),
+            f"nearly flat, so one group voltage leaves SOC differences). Balancing follows "
+            f"the SOC estimates, whose errors between groups (about {est_err:.2f} % of SOC "
+            f"over the 0.2 -> 0.95 charge of the 4p24s pack: the first estimate from a 1 mV "
+            f"measurement and the flat LFP plateau that hardly corrects it) bound what it "
+            f"achieves there; near the top of the charge (CV phase, steep OCV) the estimates "
+            f"converge and balancing works on the true spread.\n\n{figs}")),
         ("Fault location", (
             f"{FAULT_W} W in one random cell at a random time (5 to 35 min into the "
             f"charge); located means the first cell whose f_hat exceeds f_th = 2 W is the "
