@@ -39,7 +39,8 @@ class _Loop:
 def _pack_loop():
     from cosim.scenarios.pack import build_system
 
-    s, charger, arr = build_system(ARRANGEMENT, soc0=SOC_0, charger_kw={"soc_target": 0.99})
+    s, charger, arr = build_system(ARRANGEMENT, soc0=SOC_0, noise=False,
+                                   charger_kw={"soc_target": 0.99})
     return _Loop(s), charger, arr
 
 

@@ -113,6 +113,43 @@ def _checks():
                         ie["ocv_rms_mV"], *ends, over, p["fault"]["detect_delay_s"],
                         degc(p["fault"]["T_max_K"]), fa["false_alarms"], fa["runs"]],
                        [".2f", ".2f", ".2f", ".0f", ".1f", ".3f", ".3f", ".3f", ".3f", ".1f", ".0f", ".1f", "d", "d"]))
+    checks += _pack_checks()
+    return checks
+
+
+def _pack_checks():
+    """The pack study (issue 25): README section "Packs"."""
+    pk = summary("pack")
+    ch, fl = pk["charges"], pk["fault_location"]
+    checks = []
+    for key, c in ch.items():
+        label = (f"| {c['arrangement']} | {'yes' if c['balance'] else 'no'} | "
+                 f"{c['soc_target']:.2f} | ")
+        checks.append((r"\| " + lit(label[2:]) + NUM + " / " + NUM + r" mV \| " + NUM + r" C \| "
+                       + NUM + " / " + NUM + r" \|",
+                       [c["V_t_max_over_limit_mV"], c["V_t_meas_max_over_limit_mV"],
+                        degc(c["T_max_K"]), c["soc_spread_final"], c["group_soc_spread_final"]],
+                       [".2f", ".2f", ".2f", ".4f", ".4f"]))
+    checks.append((r"final SOC spread to " + NUM + r" of the unbalanced one on the 1p12s pack to "
+                   r"0\.95, and to " + NUM + r" \(1p12s\) and " + NUM + r" \(4p24s groups\) on the "
+                   r"charges to full; on the 4p24s pack to 0\.95 only to " + NUM + r" of it \(groups; "
+                   + NUM + " for the cells",
+                   [ch["1p12s_balanced"]["soc_spread_ratio"], ch["1p12s_full"]["soc_spread_ratio"],
+                    ch["4p24s_full"]["group_soc_spread_ratio"],
+                    ch["4p24s_balanced"]["group_soc_spread_ratio"],
+                    ch["4p24s_balanced"]["soc_spread_ratio"]], [".3f"] * 5))
+    checks.append((r"\(" + NUM + r" % of SOC on average",
+                   [100 * ch["4p24s_balanced"]["group_soc_hat_error_spread"]], [".2f"]))
+    a, b = fl["1p12s"], fl["4p24s"]
+    checks.append((r"located in the right cell in (\d+) of (\d+) placements \(1p12s\) and (\d+) of "
+                   r"(\d+) \(4p24s\), (\d+) s after the onset on average \(at most (\d+) s\), with "
+                   r"(\d+) false alarms over (\d+) full charges",
+                   [a["n_located"], a["n_placements"], b["n_located"], b["n_placements"],
+                    (a["delay_mean_s"] + b["delay_mean_s"]) / 2, max(a["delay_max_s"], b["delay_max_s"]),
+                    a["n_false_alarms"] + b["n_false_alarms"],
+                    a["n_no_fault_packs"] + b["n_no_fault_packs"]], ["d"] * 8))
+    checks.append((r"the faulty cell peaks at " + NUM + " C", [degc(pk["mode2"]["T_max_faulty_K"])],
+                   [".1f"]))
     return checks
 
 
