@@ -41,6 +41,7 @@ STUDY_HELP = {
     "threshold": "f_th from 200 Monte-Carlo no-fault charges; detection delays",
     "foreign-plants": "identify five foreign plant FMUs, then charges, a 5 W fault, false alarms",
     "aging-pybamm": "every charger 100 fast-charge cycles on a PyBaMM cell with SEI and plating",
+    "pack": "1p12s and 4p24s packs: pack CC-CV with balancing, 5 W faults located per cell",
     "all": "every study above into OUT/<study>, and one OUT/report.md",
 }
 

@@ -47,6 +47,22 @@ Fault location and Mode 2
     coolant command is the pack's, and its discharge current (a cell current) is turned
     into the pack current through the split as above, limited by every cell's V_min bound.
 
+Many channels, one current
+    The pack current is the least of the cells' bounds, so a false positive of any one
+    channel's measured-trend bound (:class:`~cosim.control.limits.TrendBound`: an
+    approach beyond 2 standard deviations of the voltage noise, 2.3 % of the periods for
+    one cell) throttles the pack, n times as often for n independent voltage
+    measurements (the parallel groups). The cells' limiters are therefore the single-cell
+    law designed for the noise ``trend_sigma(sigma_V, n_series)`` (Sidak-corrected: the
+    pack's false-positive rate is the single cell's; sigma_V itself for one group), or a
+    noisy CV phase of a long string stalls at a small current below V_max.
+Measurements
+    ``V_t[k]``: a parallel group has one voltage (its cells share their terminals);
+    ``I_cell[k]``: the branch currents (a current sensor per branch, as the pack FMU
+    outputs them; for one cell per group this is the pack current plus the bleed current
+    the charger commanded). Thresholds (f_th, L_T, tau, the voltage margin, the
+    derating band) are the single-cell design's, for the same sensors.
+
 Inputs: ``I`` [A] (the applied pack current: connect the block's own ``I_cmd``, the
 master delivers the previous tick's), ``V_t`` [V], ``T`` [K], ``I_cell`` [A] (per cell:
 the measured branch currents; in a series pack the pack current plus the bleed current).
@@ -111,8 +127,9 @@ class PackCharger(Typed, Block):
     cutoff_c_rate : CV cut-off per cell [C].   balance : bleed the high cells.
     R_bleed : the pack's bleed resistor [Ohm].   G_neighbour : the pack's conductance
         between neighbouring cells [W/K] (known to the controller from the pack design).
-    f_th : fault threshold [W].   estimator, observer, mode2 : keyword dicts for the
-        components' constructors.
+    f_th : fault threshold [W].   sigma_V : standard deviation of the voltage
+        measurement [V] (module docstring, "Many channels").   estimator, observer,
+        mode2 : keyword dicts for the components' constructors.
     """
 
     feedthrough = ("V_t", "T", "I_cell")

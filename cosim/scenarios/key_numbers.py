@@ -69,6 +69,12 @@ KEY_NUMBERS: dict[str, list[tuple[str, Path, str]]] = {
         ("5 W fault detected after [s]", ("plants", "*", "fault", "detect_delay_s"), ".0f"),
         ("every check passes", ("all_pass",), ""),
     ],
+    "pack": [
+        ("max V_t - V_max [mV]", ("charges", "*", "V_t_max_over_limit_mV"), ".2f"),
+        ("final SOC spread with / without balancing", ("charges", "*", "soc_spread_ratio"), ".3f"),
+        ("5 W faults located in the right cell", ("fault_location", "*", "n_located"), "d"),
+        ("false alarms", ("fault_location", "*", "n_false_alarms"), "d"),
+    ],
 }
 
 
