@@ -344,10 +344,11 @@ def run(out: Path, quick: bool = False) -> dict:
             f"only; the spread within a group is the parallel cells' own (their OCV is "
             f"nearly flat, so one group voltage leaves SOC differences). Balancing follows "
             f"the SOC estimates, whose errors between groups (about {est_err:.2f} % of SOC "
-            f"over the 0.2 -> 0.95 charge of the 4p24s pack: the first estimate from a 1 mV "
-            f"measurement and the flat LFP plateau that hardly corrects it) bound what it "
-            f"achieves there; near the top of the charge (CV phase, steep OCV) the estimates "
-            f"converge and balancing works on the true spread.\n\n{figs}")),
+            f"over the 0.2 -> 0.95 charge of the 4p24s pack: on the flat LFP plateau the "
+            f"1 mV noise of each group's voltage sensor moves the estimates by as much as "
+            f"the spread) bound what it achieves there; near the top of the charge (CV "
+            f"phase, steep OCV) the estimates converge and balancing works on the true "
+            f"spread.\n\n{figs}")),
         ("Fault location", (
             f"{FAULT_W} W in one random cell at a random time (5 to 35 min into the "
             f"charge); located means the first cell whose f_hat exceeds f_th = 2 W is the "
