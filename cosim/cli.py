@@ -23,7 +23,8 @@ from .extras import EXTRAS, STUDY_EXTRAS, MissingExtra, require, study_extras
 from .resources import ResourceError
 
 BENCHMARKS = ("bench_plant", "bench_master", "bench_control", "bench_studies", "bench_sweep", "bench_isolation",
-              "bench_controller_fmu", "bench_identify", "bench_stiff", "bench_pack")
+              "bench_controller_fmu", "bench_identify", "bench_stiff", "bench_pack",
+              "bench_pack_charger")
 
 #: one line per study for ``cosim run --help`` (the keys are cosim.scenarios.STUDIES)
 STUDY_HELP = {
@@ -40,6 +41,7 @@ STUDY_HELP = {
     "threshold": "f_th from 200 Monte-Carlo no-fault charges; detection delays",
     "foreign-plants": "identify five foreign plant FMUs, then charges, a 5 W fault, false alarms",
     "aging-pybamm": "every charger 100 fast-charge cycles on a PyBaMM cell with SEI and plating",
+    "pack": "1p12s and 4p24s packs: pack CC-CV with balancing, 5 W faults located per cell",
     "all": "every study above into OUT/<study>, and one OUT/report.md",
 }
 
