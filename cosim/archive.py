@@ -248,7 +248,7 @@ def safe_extract(path, dest, limits: ArchiveLimits = DEFAULT_LIMITS,
             except (zipfile.BadZipFile, EOFError, OSError, ValueError, RuntimeError) as e:
                 raise _err(p, f"entry {name!r} cannot be extracted: corrupt data ({e})",
                            entry=name) from None
-            except Exception as e:  # zlib.error and lzma/bz2 errors
+            except Exception as e:  # noqa: BLE001 - zlib.error and lzma/bz2 errors
                 raise _err(p, f"entry {name!r} cannot be extracted: corrupt data "
                               f"({type(e).__name__}: {e})", entry=name) from None
     return Path(root)

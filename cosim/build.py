@@ -216,7 +216,7 @@ def _eval_start(expr, cell: dict, where: str):
     ns = {k: SimpleNamespace(**v) if isinstance(v, dict) else v for k, v in cell.items()}
     try:
         return float(eval(expr[1:], {"__builtins__": {}}, ns))  # noqa: S307 - trusted repo file
-    except Exception as exc:  # the message names the file and the variable
+    except Exception as exc:  # noqa: BLE001 - the message names the file and the variable
         raise BuildError(f"{where}: cannot evaluate start {expr!r}: {exc}") from None
 
 

@@ -289,7 +289,7 @@ def _cmd_run(args) -> int:
 
 
 def _cmd_simulate(args) -> int:
-    """One closed-loop run from a scenario file (issue 8): 0 ran (to the end or a stop
+    """One closed-loop run from a scenario file (cosim/config.py): 0 ran (to the end or a stop
     condition), 1 the simulation failed (partial results written), 2 invalid file."""
     if not _use_cell(args, "simulate"):
         return 2
@@ -470,15 +470,15 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--only", nargs="*", help=f"benchmarks to run (default all of {', '.join(BENCHMARKS)})")
     p.set_defaults(func=_cmd_bench)
 
-    # many runs (issue 7): options and command live in cosim/sweep/cli.py
+    # many runs (parameter sweeps): options and command live in cosim/sweep/cli.py
     from .sweep.cli import configure as _configure_sweep
     _configure_sweep(sub.add_parser(
         "sweep", help="many runs from a TOML spec: cosim sweep SPEC [--workers N | --scheduler ADDR]"))
 
-    # exchange with other tools (issue 6): check-plant, export-controller, export-ssp, ...
+    # exchange with other tools (Dymola, OpenModelica, Simulink, FMPy): check-plant, export-controller, export-ssp, ...
     from .exchange.cli import configure as _configure_exchange
     _configure_exchange(sub)
-    # conformance of FMUs from other tools (issue 12): cosim/exchange/conformance.py
+    # conformance of FMUs from other tools: cosim/exchange/conformance.py
     from .exchange.conformance import configure as _configure_conformance
     _configure_conformance(sub)
 

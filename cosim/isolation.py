@@ -696,8 +696,8 @@ class _Worker:
         name = spec.pop("name")
         spec["isolate"] = False
         blk = FmuBlock(name, path, **spec)
-        blk._external_unzipdir = unzipdir
-        blk._track = self.track
+        blk._external_unzipdir = unzipdir  # noqa: SLF001 - the worker owns this block
+        blk._track = self.track  # noqa: SLF001
         self.block = blk
         return True
 

@@ -1510,7 +1510,7 @@ class System:
                 stop_info = StopInfo(f"{e.block}.terminateSimulation", t_tick,
                                      int(round((t_tick - self.t0) / self.h)))
                 finish = True
-        except Exception as e:  # FMU errors, and Python blocks raising in the loop
+        except Exception as e:  # noqa: BLE001 - FMU errors, and Python blocks raising in the loop
             error = self._wrap_exception(e)
         except BaseException:  # KeyboardInterrupt, SystemExit: finish the blocks first
             self.close()

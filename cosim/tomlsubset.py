@@ -1,7 +1,7 @@
 """A reader for the part of TOML that cell files use, for Python 3.10 (no ``tomllib``).
 
 Why: the controller FMU's worker runs in any Python >= 3.10 with numpy and scipy
-(issue 19) and reads a cell file at initialisation; ``tomllib`` arrived in 3.11. The
+(the exported controller runs in the importing tool's Python) and reads a cell file at initialisation; ``tomllib`` arrived in 3.11. The
 package itself (Python >= 3.11) always uses ``tomllib``; :func:`cosim.cell.load_raw`
 falls back to this reader only where ``tomllib`` is missing.
 

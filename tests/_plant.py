@@ -76,7 +76,7 @@ class Plant:
     def close(self):
         try:
             self.fmu.terminate()
-        except Exception:
+        except Exception:  # noqa: BLE001 - a failed terminate still frees the instance
             pass
         self.fmu.freeInstance()
         shutil.rmtree(self.dir, ignore_errors=True)

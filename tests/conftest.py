@@ -50,3 +50,12 @@ def pure_python():
     worker = PurePython()
     yield worker
     worker.close()
+
+
+@pytest.fixture(scope="session")
+def lq_table():
+    """The LQ gain table of the controller's default cell model, built once per session
+    (about 1 s): shared by every module whose controllers use the default model."""
+    from cosim.control import DEFAULT_MODEL, GainTable, LQDesign
+
+    return GainTable(LQDesign(DEFAULT_MODEL))

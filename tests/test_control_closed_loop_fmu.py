@@ -9,8 +9,7 @@ import numpy as np
 import pytest
 
 from cosim.cell import NOMINAL
-from cosim.control import (DEFAULT_MODEL, ChargeController, DecisionMaker, GainTable,
-                           LQCharger, LQDesign)
+from cosim.control import (DEFAULT_MODEL, ChargeController, DecisionMaker, LQCharger)
 from cosim.control.stack import SEPARATE_BLOCKS_WIRING
 from cosim.estimation import SlidingModeFaultObserver, StateEstimator
 from cosim.fmu import FmuBlock
@@ -21,8 +20,8 @@ SOC0, SOC_R = 0.6, 0.98
 
 
 @pytest.fixture(scope="module")
-def table():
-    return GainTable(LQDesign(M))
+def table(lq_table):
+    return lq_table  # tests/conftest.py: built once per session
 
 
 def _plant(path, soc0=SOC0):

@@ -11,7 +11,7 @@ from scipy.linalg import solve_continuous_are
 
 from cosim.cell import NOMINAL
 from cosim.control import (DEFAULT_MODEL, PAPER_BETAS, ChargeController, FaultTolerantController,
-                           GainTable, LQDesign, gain_kf1, gain_kf2, linearised_thermal)
+                           gain_kf1, gain_kf2, linearised_thermal)
 
 sys.path.insert(0, str(Path(__file__).parent))
 from test_control_refplant import RefPlant, run_closed_loop  # noqa: E402
@@ -70,8 +70,8 @@ def _case(table, f, betas=None, t_on=600.0, n=4500, noise=True):
 
 
 @pytest.fixture(scope="module")
-def table():
-    return GainTable(LQDesign(M))
+def table(lq_table):
+    return lq_table  # tests/conftest.py: built once per session
 
 
 def test_case_I_large_fault_kept_below_50C_coolant_in_range(table):

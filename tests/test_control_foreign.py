@@ -108,8 +108,8 @@ def nmc(tmp_path_factory):
 
 
 @pytest.fixture(scope="module")
-def lfp_table():
-    return GainTable(LQDesign(DEFAULT_MODEL))
+def lfp_table(lq_table):
+    return lq_table  # tests/conftest.py: built once per session
 
 
 @pytest.fixture(scope="module")

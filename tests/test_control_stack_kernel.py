@@ -209,8 +209,8 @@ def _pair(pure_python, n: int, ctrl_kw: dict, **run_kw) -> tuple[Run, Run]:
 
 
 @pytest.fixture(scope="module")
-def table():
-    return GainTable(LQDesign(M))
+def table(lq_table):
+    return lq_table  # tests/conftest.py: built once per session
 
 
 @pytest.fixture(scope="module")

@@ -7,7 +7,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from cosim.control import DEFAULT_MODEL, ChargeController, GainTable, LQDesign
+from cosim.control import DEFAULT_MODEL, ChargeController
 from cosim.estimation import SlidingModeFaultObserver
 
 sys.path.insert(0, str(Path(__file__).parent))
@@ -18,8 +18,8 @@ T_ON = 600.0
 
 
 @pytest.fixture(scope="module")
-def table():
-    return GainTable(LQDesign(M))
+def table(lq_table):
+    return lq_table  # tests/conftest.py: built once per session
 
 
 def _run(table, f, noise, n, observer=None, soc0=0.6):
@@ -62,7 +62,7 @@ def test_step_fault_estimate_and_detection_time(table, f):
 def _open_loop_observer(observer, f, n=1500, noise_T=0.0, I=-1.5):
     """Observer on the reference plant under a fixed current; returns (T_hat - T, f_hat)."""
     plant = RefPlant(soc0=0.6, noise_T=noise_T, seed=3)
-    y = observer.start(0.0, plant.measure() + (298.15, 0.6))
+    observer.start(0.0, plant.measure() + (298.15, 0.6))
     eT, fh = [], []
     for k in range(n):
         Im, V, T = plant.measure()

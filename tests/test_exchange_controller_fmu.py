@@ -12,7 +12,7 @@ import pytest
 from fmpy import read_model_description
 from fmpy.validation import validate_fmu
 
-from cosim.control import ChargeController, DEFAULT_MODEL, GainTable, LQDesign
+from cosim.control import ChargeController, DEFAULT_MODEL
 from cosim.exchange.controller_fmu import controller_block, export_controller
 from cosim.fmu import FmuBlock
 from cosim.master import FmuError, System
@@ -30,8 +30,8 @@ def controller_fmus(tmp_path_factory):
 
 
 @pytest.fixture(scope="module")
-def table():
-    return GainTable(LQDesign(DEFAULT_MODEL))
+def table(lq_table):
+    return lq_table  # tests/conftest.py: built once per session
 
 
 def _loop(plant_path, charger, fault=False, t_end=1100.0):

@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 
 from cosim.cell import NOMINAL
-from cosim.control import DEFAULT_MODEL, ChargeController, GainTable, LQDesign
+from cosim.control import ChargeController
 from cosim.exchange.pfmu import build_fmu
 from cosim.exchange.portmap import PlantMap
 from cosim.master import System
@@ -36,8 +36,8 @@ def ecm_fmu(tmp_path_factory):
 
 
 @pytest.fixture(scope="module")
-def table():
-    return GainTable(LQDesign(DEFAULT_MODEL))
+def table(lq_table):
+    return lq_table  # tests/conftest.py: built once per session
 
 
 def run(fmu, mode1, table=None, fault=False, t_end=1600.0, c_rate=1.0):

@@ -74,7 +74,7 @@ def test_me_state_events_without_continuous_states_switch_the_pulse():
 def test_me_discrete_inputs_are_set_in_event_mode(where):
     path = own(*where, "Feedthrough.fmu")
     s = System(0.1)
-    fb = s.add(FmuBlock("fb", path, interface="me"))
+    s.add(FmuBlock("fb", path, interface="me"))
     s.at(0.5, "fb.Float64_discrete_input", 3.0)
     s.at(0.5, "fb.Int32_input", 7)
     s.at(0.7, "fb.Boolean_input", True)
@@ -112,7 +112,7 @@ def test_fmi3_ports_of_every_numeric_type_connect_and_record_typed():
     path = own(*OWN3, "Feedthrough.fmu")
     s = System(0.1)
     a = s.add(FmuBlock("a", path))
-    b = s.add(FmuBlock("b", path))
+    s.add(FmuBlock("b", path))
     assert {a.port_kinds[n] for n in a.inputs} == {"real", "integer", "boolean"}
     assert "String_input" not in a.inputs and "Binary_input" not in a.inputs
     values = {"Int8": -100, "UInt8": 200, "Int16": -30000, "UInt16": 60000, "Int32": -2_000_000_000,

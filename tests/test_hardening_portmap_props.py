@@ -8,8 +8,7 @@ from hypothesis import strategies as st
 
 import corpus
 
-portmap = pytest.importorskip("cosim.exchange.portmap")
-PlantMap, PortMapError = portmap.PlantMap, portmap.PortMapError
+from cosim.exchange.portmap import PlantMap, PortMapError
 
 SETTINGS = settings(max_examples=60, deadline=None,
                     suppress_health_check=[HealthCheck.function_scoped_fixture])

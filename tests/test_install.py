@@ -93,6 +93,7 @@ def test_wheel_holds_the_sources_and_no_results(wheel):
     # everything the controller FMU bundles, C sources included, is in the wheel
     assert {p.as_posix() for p in worker_bundle().files} <= names
     assert "cosim/handshake.c" in names
+    assert "cosim/py.typed" in names  # PEP 561: type checkers use the package's hints
     assert not any(n.startswith(("tests/", "benchmarks/", "fmus/")) for n in names)
     meta = zipfile.ZipFile(wheel).read(next(n for n in names if n.endswith(".dist-info/METADATA"))).decode()
     for line in ("License-Expression: MIT", "Author: battery-cosim developers", "Requires-Python: >=3.11",

@@ -512,7 +512,7 @@ def test_fast_block_interface_is_what_the_master_uses():
         def fast_ops(self, V, in_off, out_off, time_cell, prefix):
             return FastOps(namespace={prefix + "dt": self}, advance_lines=[],
                            get_lines=[f"V[{out_off}] = t + {prefix}dt.dt"],
-                           terminated=f"t >= 0.45")
+                           terminated="t >= 0.45")
 
     assert is_fast_block(Ramp("r")) and not is_fast_block(Constant("c", y=1.0))
     s = System(0.1)

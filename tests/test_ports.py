@@ -103,7 +103,7 @@ def test_gain_offset_expression_matches_apply():
     # the master emits the mapping as source code: it must compute exactly apply()
     for m in (PortMap(), PortMap(-1.0), PortMap(2.5), PortMap(1.0, -273.15), PortMap(1e3, 7.0)):
         x = 301.7
-        assert eval(m.expr("x"), {"x": x}) == m.apply(x)
+        assert eval(m.expr("x"), {"x": x}) == m.apply(x)  # noqa: S307 - the expression under test
     s = System(0.5)
     s.add(Constant("c", y=2.0))
     s.add(Gain("g", 1.0))

@@ -301,8 +301,9 @@ def test_continuous_plan_is_per_efc_and_respects_the_charge_window():
     u = builtin("paper_continuous_35C")
     model = CellModel(dataclasses.replace(NOMINAL, T_ambient_K=308.15))
     ch = HealthAwareCharger(model)
-    mk = lambda m: ChargeSession(0.0, None, 0.98, u.power_limit_W, u.coolant_floor(0.0), u.ambient, 308.15,
-                                 dod=0.38, max_charge_s=m, next_drive_s=1300.0)
+    def mk(m):
+        return ChargeSession(0.0, None, 0.98, u.power_limit_W, u.coolant_floor(0.0), u.ambient, 308.15,
+                             dod=0.38, max_charge_s=m, next_drive_s=1300.0)
     free = ch.plan(0.0, mk(None), (0.6, 0.0, model.theta0, model.R0), 308.15)
     assert free.t_start_s == 0.0 and free.feasible
     slow = ch.plan(0.0, mk(3600.0), (0.6, 0.0, model.theta0, model.R0), 308.15)

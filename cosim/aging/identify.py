@@ -354,8 +354,8 @@ def run_aging_fit(out_dir, *, days: float = 365.0, n_train: int = 20, window_day
 
     # held-out rate R^2 over all held-out windows together
     rows = [design_rows(tr) for tr in held]
-    X_t = np.vstack([r[0] for r in rows]); y_t = np.concatenate([r[1] for r in rows])
-    X_R = np.vstack([r[2] for r in rows]); y_R = np.concatenate([r[3] for r in rows])
+    X_t, y_t = np.vstack([r[0] for r in rows]), np.concatenate([r[1] for r in rows])
+    X_R, y_R = np.vstack([r[2] for r in rows]), np.concatenate([r[3] for r in rows])
     kt, kr = np.array(res.coeffs.K_theta), np.array(res.coeffs.K_R)
 
     def strip(ev):
@@ -416,7 +416,7 @@ def _truth_version() -> str:
         from importlib.metadata import version
 
         return f"blast-lite {version('blast-lite')} Lfp_Gr_SonyMurata3Ah_Battery"
-    except Exception:  # pragma: no cover - metadata missing
+    except Exception:  # noqa: BLE001  # pragma: no cover - metadata missing
         return "blast-lite Lfp_Gr_SonyMurata3Ah_Battery"
 
 

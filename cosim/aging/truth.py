@@ -87,7 +87,7 @@ def guarded_model_class():
             if dx != 0 and y0 != 0 and not (y0 < y_inf):
                 return 0.0
             with np.errstate(all="ignore"):
-                dy = Lfp._update_sigmoid_state(y0, dx, y_inf, k, p)
+                dy = Lfp._update_sigmoid_state(y0, dx, y_inf, k, p)  # noqa: SLF001 - blast-lite's own update law
             return dy if np.isfinite(dy) else 0.0
 
         def update_states(self, stressors):
@@ -251,7 +251,7 @@ class TrueAging:
             else:
                 if k % refresh_every == 0:
                     # refresh the rates: stressors of one copy at the current q
-                    m.update_rates(m._extract_stressors(t, s, T_C))
+                    m.update_rates(m._extract_stressors(t, s, T_C))  # noqa: SLF001 - blast-lite's stressors
                 self._repeat_states(step)
             done += step
             k += 1

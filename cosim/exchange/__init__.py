@@ -1,4 +1,4 @@
-"""Exchange with other tools (issue 6).
+"""Exchange with other tools: foreign plant FMUs, the controller FMU, SSP.
 
 * :mod:`cosim.exchange.portmap` - TOML port-map files: how a foreign plant FMU's
   variables (names, units, current sign, cooling and fault-heat inputs, parameters) map

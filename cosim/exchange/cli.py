@@ -1,4 +1,4 @@
-"""Subcommands of ``cosim`` for exchange with other tools (issue 6).
+"""Subcommands of ``cosim`` for exchange with other tools (foreign plants, the controller FMU, SSP).
 
 * ``cosim check-plant FMU --map MAP.toml [--soc0 0.5] [--cell CELL.toml] [--strict]``
 * ``cosim identify FMU --map MAP.toml --out CELL.toml [--report R.md] [--limit KEY=VALUE]``

@@ -36,7 +36,7 @@ from cosim.exchange.controller_core import FMI_DEPENDENCIES, variable_table
 from cosim.exchange.controller_worker import COMMANDS, LAYOUT, MAGIC
 
 __all__ = ["export_controller", "controller_block", "ControllerBuildError", "INPUTS", "OUTPUTS",
-           "MODEL_IDENTIFIER", "SOURCES_DIR"]
+           "MODEL_IDENTIFIER", "SOURCES_DIR"]  # noqa: F822 - SOURCES_DIR: the module __getattr__
 
 MODEL_IDENTIFIER = "ChargeController"
 INPUTS = ("I", "V_t", "T")

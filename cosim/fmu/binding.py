@@ -58,7 +58,7 @@ class FmiBinding:
 
     def bind(self, names: Sequence[str]) -> dict:
         """Bind ``names`` (restype int, no argtypes); returns ``raw``."""
-        FP = self._dll._FuncPtr
+        FP = self._dll._FuncPtr  # noqa: SLF001 - ctypes' function-pointer type of this library
         for n in names:
             if n not in self.raw:
                 f = FP((n, self._dll))

@@ -28,7 +28,7 @@ _C_CALLBACKS: list = []  # [logger, allocate, free] ctypes callbacks, created on
 def _fmi2_log(env, instance_name, status, category, message):
     sink = _SINKS.get(env or 0)
     if sink is not None:
-        sink._on_log(status, category, message)
+        sink._on_log(status, category, message)  # noqa: SLF001 - the sink registered itself here
     else:  # an fmpy user outside this package: keep fmpy's behaviour
         label = status_name(2, status).upper()
         print(f"[{label}] {message.decode('utf-8', 'replace') if message else ''}")

@@ -1,4 +1,4 @@
-"""Test a charger with pytest against plant FMUs (issue 23).
+"""Test a charger with pytest against plant FMUs (the plant and cell are pytest options).
 
 * the pytest plugin (:mod:`cosim.testing.plugin`, loaded when the package is installed):
   ``--cosim-plants DIR``, ``--cosim-cell FILE``, the fixtures ``cosim_plant`` and

@@ -14,7 +14,7 @@ A bound is violated unless its comparison holds, so a NaN figure fails it. A res
 cannot answer the question (no SOC output, no fault injected, no mode output) raises
 ``ValueError``: a test that cannot fail is not a test.
 
-Bounds (issue 11; defaults of the functions):
+Bounds (the defaults of the functions):
 
 =========================  ====================================================================
 assert_voltage_within      V_min - 2 mV <= V_t <= V_max + 2 mV over the whole run (2 mV: the

@@ -27,7 +27,6 @@ def main():
     e = pybamm.ParameterValues("ORegan2022")
     x0, x100, y100, y0 = pybamm.lithium_ion.get_min_max_stoichiometries(p)
     soc = np.linspace(0.0, 1.0, 51)
-    T = pybamm.Scalar(298.15)
     un, up = p["Negative electrode OCP [V]"], p["Positive electrode OCP [V]"]
     dun, dup = (e["Negative electrode OCP entropic change [V.K-1]"],
                 e["Positive electrode OCP entropic change [V.K-1]"])
