@@ -340,7 +340,7 @@ def test_initialization_follows_model_structure(battery_fmu):
     s.connect("plant.V_t", "ctrl.V_t")
     s.connect("ctrl.I_cmd", "plant.I")
     r = s.run(2.0)
-    assert [b.name for b in s._init_order] == ["plant", "ctrl"]
+    assert [b.name for b in s._run.init_order] == ["plant", "ctrl"]
     assert r["plant.V_t"][0] == pytest.approx(float(CELL.ocv(0.5)), abs=1e-12)
 
 

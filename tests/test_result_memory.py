@@ -11,7 +11,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from cosim import recorder as recorder_module
+from cosim.master import observers as recorder_module
 from cosim.blocks import Block, Gain, Signal
 from cosim.master import System
 

@@ -103,7 +103,7 @@ def test_advance_with_rebinds_a_shortened_step():
 
 def _code(system):
     """The code object of the system's bound tick loop (None when it has none)."""
-    tick = getattr(system, "_tick", None)
+    tick = system._run.tick if system._run is not None else None
     return None if tick is None else tick.loop.__code__
 
 

@@ -279,7 +279,7 @@ def _cmd_run_ssp(args) -> int:
     from cosim.cli import UsageError, input_file, output_file
     from cosim.exchange.ssp import read_ssp, run_ssp, simulate_with_fmpy
     from cosim.exchange.ssp.run import variable_problem
-    from cosim.recorder import write_csv
+    from cosim.master.observers import write_csv
 
     def note(msg):
         print(f"cosim run-ssp: {msg}", file=sys.stderr)

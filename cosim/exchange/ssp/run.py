@@ -103,7 +103,7 @@ class SspResult:
         return float(self[name][-1])
 
     def to_csv(self, path) -> None:
-        from cosim.recorder import write_csv
+        from cosim.master.observers import write_csv
         write_csv(path, self.signals)
 
     def __len__(self):
