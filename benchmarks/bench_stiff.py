@@ -50,7 +50,7 @@ def run(print_fn=print) -> dict:
 
 
 def _measure(roberts: Path, print_fn) -> dict:
-    from cosim import archive
+    from cosim.fmu import archive
     from cosim.fmu import FmuBlock
     from cosim.master import System
 

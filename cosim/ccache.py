@@ -1,6 +1,6 @@
 """Build a C source of this package once into a per-user cache and return its path.
 
-Used by the futex handshake (:mod:`cosim.handshake`, a plain shared library) and the
+Used by the futex handshake (:mod:`cosim.fmu.handshake`, a plain shared library) and the
 compiled controller stack (:mod:`cosim.compiled`, CPython extensions). The
 library is compiled with the system C compiler (``CC``, default ``cc``) into
 ``COSIM_CACHE_DIR`` (default ``$XDG_CACHE_HOME/cosim`` or ``~/.cache/cosim``), named by a

@@ -375,7 +375,7 @@ def _one_line_warnings(where: str) -> None:
 
 def _user_errors() -> tuple[type[BaseException], ...]:
     """Exceptions that mean invalid input: one line, exit status 2."""
-    from .archive import FmuArchiveError
+    from .fmu.archive import FmuArchiveError
     from .config import ConfigError
     from .exchange.portmap import PortMapError
     from .exchange.ssp.schema import SspError

@@ -14,7 +14,7 @@ pointing at it) and from an installed wheel, and reads nothing else:
   (``results/``) need one.
 
 The cell data (``cosim/data``) and the C sources of the package's own libraries
-(``cosim/handshake.c``, ``cosim/control/*.c``) are package data next to the modules that
+(``cosim/fmu/handshake.c``, ``cosim/control/*.c``) are package data next to the modules that
 read them.
 """
 from __future__ import annotations

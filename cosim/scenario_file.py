@@ -203,7 +203,7 @@ def load_scenario(path: str | os.PathLike) -> Scenario:
 
 # ---- building ------------------------------------------------------------------------------------
 def _plant(scn: Scenario):
-    from . import archive
+    from .fmu import archive
     from .cell import NOMINAL
     from .fmu import FmuBlock
 

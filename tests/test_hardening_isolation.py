@@ -227,8 +227,8 @@ def test_without_spinning_every_step_sleeps_and_wakes(battery_fmu, monkeypatch):
 
 _ECHO_WORKER = """
 import sys
-from cosim import handshake as hs
-from cosim.isolation import _Shared
+from cosim.fmu import handshake as hs
+from cosim.fmu.isolation import _Shared
 shm = _Shared(1, 1, fd=int(sys.argv[1]))
 ch = hs.Channel(shm.addr, shm.C, 0, hs.WORKER)
 s = ch.next(10000)
@@ -249,14 +249,14 @@ def test_handshake_never_loses_a_wake_up():
     import subprocess
     import sys
 
-    from cosim import handshake as hs
-    from cosim.isolation import _Shared
+    from cosim.fmu import handshake as hs
+    from cosim.fmu.isolation import _Shared
 
     shm = _Shared(1, 1)
     ch = hs.Channel(shm.addr, shm.C, 0, hs.PARENT)
     proc = subprocess.Popen([sys.executable, "-c", _ECHO_WORKER, str(shm.fd)], pass_fds=(shm.fd,),
                             env={**os.environ, "PYTHONPATH": os.pathsep.join(
-                                [os.path.dirname(os.path.dirname(hs.__file__))]
+                                [os.path.dirname(os.path.dirname(os.path.dirname(hs.__file__)))]
                                 + os.environ.get("PYTHONPATH", "").split(os.pathsep))})
     try:
         timeouts = wrong = 0

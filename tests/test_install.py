@@ -92,7 +92,7 @@ def test_wheel_holds_the_sources_and_no_results(wheel):
     assert not any("__pycache__" in n or n.endswith((".pyc", ".so", ".fmu")) for n in names)
     # everything the controller FMU bundles, C sources included, is in the wheel
     assert {p.as_posix() for p in worker_bundle().files} <= names
-    assert "cosim/handshake.c" in names
+    assert "cosim/fmu/handshake.c" in names
     assert "cosim/py.typed" in names  # PEP 561: type checkers use the package's hints
     assert not any(n.startswith(("tests/", "benchmarks/", "fmus/")) for n in names)
     meta = zipfile.ZipFile(wheel).read(next(n for n in names if n.endswith(".dist-info/METADATA"))).decode()

@@ -152,7 +152,7 @@ def check_plant(fmu: str | os.PathLike, pmap: PlantMap | str | os.PathLike, *,
         rep.add("fmu", "FAIL", f"no FMU at {fmu}")
         return rep
     # 1. the FMU: a damaged archive is a FAIL whatever --strict says (nothing can run it)
-    from cosim import archive
+    from cosim.fmu import archive
 
     try:
         archive.verify_data(fmu)

@@ -63,7 +63,7 @@ def _plant_fmu(path, option: str, interface: str | None = None, need_binary: boo
     """Check a plant FMU before any work: it exists, is a sound archive (CRCs included), has
     a valid model description and (``need_binary``) a binary for this platform (one-line
     error, exit 2)."""
-    from cosim import archive
+    from cosim.fmu import archive
     from cosim.cli import UsageError, input_file
 
     input_file(path, option, "FMU")

@@ -123,7 +123,7 @@ def experiment_of(md) -> tuple[float, float, float]:
 
 # ---- jobs (run in the worker process) ----------------------------------------------------------------
 def _job_master(path: str, interface: str, t0: float, t1: float, h: float, me_rtol: float):
-    from cosim import archive
+    from cosim.fmu import archive
     from cosim.fmu import FmuBlock
     from cosim.master import System
 
@@ -205,7 +205,7 @@ def _job_fmusim(exe: str, path: str, interface: str, t0: float, t1: float, h: fl
         if p.returncode != 0 or not os.path.exists(out):
             return {"status": f"error: exit {p.returncode}: {(p.stderr or p.stdout).strip()[-300:]}",
                     "wall": wall}
-        from cosim import archive
+        from cosim.fmu import archive
         from cosim.fmu.variables import FmuVariable
 
         md = archive.read_model_description(path)
@@ -442,7 +442,7 @@ def _binary_for_this_platform(path: Path, md, rel: str, note: Callable[[str], No
     ``SspError`` with the reason when neither is possible."""
     import zipfile
 
-    from cosim import archive
+    from cosim.fmu import archive
     from cosim.exchange.ssp.binaries import cache_dir, ensure_binary
 
     idents = [i.modelIdentifier for i in (md.coSimulation, md.modelExchange) if i is not None]
@@ -469,7 +469,7 @@ def run_conformance(folder, *, fmusim: str | None = None, host: str | None = Non
     An FMU without a binary for this platform but with C sources is compiled first
     (cached). ``messages``: receives what the FMUs and fmpy's solvers printed, a line at a
     time prefixed with the FMU and the run (default: kept in ``row.messages`` only)."""
-    from cosim import archive
+    from cosim.fmu import archive
 
     root = Path(folder)
     if not root.is_dir():

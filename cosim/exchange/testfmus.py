@@ -28,7 +28,7 @@ TESTFMUS_DIR = build.MODELS_DIR / "testfmus"
 GLUE_DIR = TESTFMUS_DIR / "glue"
 GLUE = {"2": ("engine.c", "fmi2_glue.c"), "3": ("engine.c", "fmi3_glue.c")}
 #: archive variants: entries written twice, byte for byte (exporting tools do this; the
-#: archive checks of cosim.archive accept an identical repeat and refuse a differing one)
+#: archive checks of cosim.fmu.archive accept an identical repeat and refuse a differing one)
 DUPLICATED_ENTRIES = {"Roberts": ("modelDescription.xml",)}
 _EXT = ".dylib" if sys.platform == "darwin" else ".so"
 

@@ -11,7 +11,7 @@ module                      job
 :mod:`.block`               :class:`FmuBlock`, the FMU as a block of the master
 ==========================  ==============================================================
 
-Archive checks are in :mod:`cosim.archive`, errors in :mod:`cosim.errors`, the
+Archive checks are in :mod:`cosim.fmu.archive`, errors in :mod:`cosim.errors`, the
 interface to the master's generated loop in :mod:`cosim.fastblock`.
 """
 from .block import FmuBlock

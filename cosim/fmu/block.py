@@ -23,9 +23,9 @@
 * ``finish()`` always terminates (unless the FMU failed with Error/Fatal) and frees
   the instance, unloads the library and hands the extracted directory to a background
   removal (:mod:`cosim.fmu.extracted`: removing it takes 1-20 ms of disk writes).
-* Bad files (:mod:`cosim.archive`): checked before anything is extracted; errors are
+* Bad files (:mod:`cosim.fmu.archive`): checked before anything is extracted; errors are
   ``ValueError``/``KeyError`` naming the block, the FMU file and the entry or variable.
-* ``isolate=True`` (:mod:`cosim.isolation`) runs the FMU in a worker process.
+* ``isolate=True`` (:mod:`cosim.fmu.isolation`) runs the FMU in a worker process.
 
 Timing semantics (see :mod:`cosim.master`): in the default *sampled* mode the block's
 outputs at tick t are those after its previous step, so a controller reading them and
@@ -45,14 +45,15 @@ from collections import deque
 from ctypes import addressof, c_size_t, c_uint, c_uint32, c_void_p
 from typing import Any, Mapping, Sequence
 
-from .. import archive, ports
+from .. import ports
 from ..blocks import Block
 from ..config import suggest
 from ..errors import FmuError, FmuTerminate
 from ..fastblock import FastOps
-from . import extracted, fmilog
+from . import archive, extracted, fmilog
 from .binding import FmiBinding, TypedValues, describe_values
 from .cosimulation import CoSimulationStepper
+from .isolation import WorkerProxy
 from .model_exchange import SOLVERS, ModelExchangeIntegrator
 from .variables import (FmuVariable, derivative_sparsity, directional_derivative_refs, parse_start,
                         port_kind, resolve_shapes, start_values_flat, status_name)
@@ -90,9 +91,9 @@ class FmuBlock(Block):
     tolerance : tolerance passed to the FMU at initialization (None: the
         DefaultExperiment tolerance of the model description, if it has one).
     validate : also run fmpy's semantic checks of the model description.
-    isolate : run the FMU in a separate worker process (see :mod:`cosim.isolation`).
+    isolate : run the FMU in a separate worker process (see :mod:`cosim.fmu.isolation`).
     timeout : with ``isolate``, the longest wall time [s] one FMU call may take.
-    limits : :class:`cosim.archive.ArchiveLimits` for the FMU archive (default sizes).
+    limits : :class:`cosim.fmu.archive.ArchiveLimits` for the FMU archive (default sizes).
     """
 
     def __init__(self, name: str, path: str | os.PathLike, *, inputs: Sequence[str] | None = None,
@@ -571,7 +572,6 @@ class FmuBlock(Block):
         return tuple(self._out_vals.get(time=self.time)) if self.outputs else ()
 
     def _enter_isolated(self, t0):
-        from ..isolation import WorkerProxy
 
         unzipdir = self._extract()
         self._proxy = WorkerProxy(self, unzipdir, self.timeout)

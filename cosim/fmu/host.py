@@ -98,8 +98,8 @@ def build_host(out_dir: Path | None = None, force: bool = False) -> Path:
 
 def extract(fmu: str | os.PathLike, dest: str | os.PathLike) -> Path:
     """Extract ``fmu`` into the folder ``dest`` (created) with the archive checks of
-    :func:`cosim.archive.safe_extract`; returns ``dest``."""
-    from .. import archive
+    :func:`cosim.fmu.archive.safe_extract`; returns ``dest``."""
+    from . import archive
 
     d = Path(dest)
     d.mkdir(parents=True, exist_ok=True)
