@@ -20,6 +20,8 @@ import os
 import sys
 from pathlib import Path
 
+from cosim.cli.common import UsageError, input_file, number, output_file
+
 #: plant name -> (slave script, port map), relative to the model sources (cosim.resources.models_dir)
 FOREIGN = {
     "ecm2rc": ("foreign/ecm2rc/ThermalEcm2RC.py", "foreign/ecm2rc/ThermalEcm2RC.toml"),
@@ -49,7 +51,6 @@ def _controller_model(cell):
 def _cell(path, option: str = "--cell"):
     """The cell file of ``--cell`` loaded and checked before any work (one-line error)."""
     from cosim.cell import load_cell
-    from cosim.cli import UsageError, input_file
 
     input_file(path, option, "cell file")
     try:
@@ -64,7 +65,6 @@ def _plant_fmu(path, option: str, interface: str | None = None, need_binary: boo
     a valid model description and (``need_binary``) a binary for this platform (one-line
     error, exit 2)."""
     from cosim.fmu import archive
-    from cosim.cli import UsageError, input_file
 
     input_file(path, option, "FMU")
     try:
@@ -113,7 +113,6 @@ def _cmd_identify(args) -> int:
     import re
     import warnings
 
-    from cosim.cli import output_file
     from cosim.exchange.identify import IdentificationError, identify, resolve_limits
     from cosim.exchange.portmap import PlantMap
 
@@ -174,7 +173,6 @@ def _check_interpreter(python: str) -> None:
     import shutil
     import subprocess
 
-    from cosim.cli import UsageError
 
     exe = shutil.which(python) if os.sep not in python else (python if os.access(python, os.X_OK) else None)
     if exe is None or not os.path.isfile(exe):
@@ -191,7 +189,6 @@ def _check_interpreter(python: str) -> None:
 
 
 def _cmd_export_controller(args) -> int:
-    from cosim.cli import output_file
     from cosim.exchange.controller_fmu import default_path, export_controller
 
     targets = controller_targets(args.out, args.fmi)
@@ -221,7 +218,6 @@ def _cmd_export_foreign(args) -> int:
 
 def _cmd_export_ssp(args) -> int:
     from cosim import build
-    from cosim.cli import UsageError, input_file, output_file
     from cosim.exchange.controller_fmu import default_path, export_controller
     from cosim.exchange.portmap import PlantMap
     from cosim.exchange.ssp import write_ssp
@@ -276,7 +272,6 @@ def _cmd_export_ssp(args) -> int:
 def _cmd_run_ssp(args) -> int:
     import numpy as np
 
-    from cosim.cli import UsageError, input_file, output_file
     from cosim.exchange.ssp import read_ssp, run_ssp, simulate_with_fmpy
     from cosim.exchange.ssp.run import variable_problem
     from cosim.master.observers import write_csv
@@ -337,7 +332,6 @@ def _guard(fn):
 
     @functools.wraps(fn)
     def run(args):
-        from cosim.cli import UsageError
         from cosim.exchange.controller_fmu import ControllerBuildError
         from cosim.exchange.pfmu import BuildError
         from cosim.master import CosimError
@@ -356,7 +350,6 @@ def _guard(fn):
 
 def configure(sub) -> None:
     """Add the exchange subcommands to the ``cosim`` subparsers ``sub``."""
-    from cosim.cli import number
     p = sub.add_parser("check-plant", help="check a plant FMU against a port map (static checks "
                                            "+ open-loop sanity test)")
     p.add_argument("fmu", help="plant FMU (FMI 2.0/3.0, Co-Simulation or Model Exchange)")

@@ -59,6 +59,8 @@ from typing import Any, Callable, Sequence
 
 import numpy as np
 
+from cosim.cli.common import UsageError, number, output_file
+
 __all__ = ["ConformanceRow", "run_conformance", "write_csv", "format_table", "experiment_of",
            "main"]
 
@@ -684,7 +686,6 @@ def write_csv(rows: Sequence[ConformanceRow], path) -> None:
 
 def configure(sub) -> None:
     """Register ``cosim conformance`` on an argparse sub-parser collection."""
-    from cosim.cli import number
 
     p = sub.add_parser("conformance", help="run every FMU in a folder in the master, fmpy and the C "
                                            "host (and fmusim) and compare: cosim conformance DIR")
@@ -705,7 +706,6 @@ def configure(sub) -> None:
 
 
 def _executable(path: str, option: str) -> str:
-    from cosim.cli import UsageError
 
     if not (os.path.isfile(path) and os.access(path, os.X_OK)):
         raise UsageError(f"{option} {path}: no executable there")
@@ -713,7 +713,6 @@ def _executable(path: str, option: str) -> str:
 
 
 def main(args) -> int:
-    from cosim.cli import UsageError, output_file
 
     folder = Path(args.dir)
     if not folder.is_dir():

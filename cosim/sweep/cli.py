@@ -13,7 +13,7 @@ from pathlib import Path
 
 def configure(p) -> None:
     """Add the options of ``cosim sweep`` to the argparse sub-parser ``p``."""
-    from cosim.cli import number
+    from cosim.cli.common import number
 
     p.add_argument("spec", help="TOML sweep spec ([sweep] function, seed, samples; [grid], "
                                 "[random], [fixed], [fmus])")
@@ -64,7 +64,7 @@ def main(args) -> int:
         for r in runs:
             print(f"  {r.index:5d} {r.run_id} {r.params}")
         return 0
-    from cosim.cli import output_folder
+    from cosim.cli.common import output_folder
 
     if args.serial:
         executor, workers = "serial", None
