@@ -215,7 +215,7 @@ def test_an_open_bundle_is_reported(tmp_path):
     worker_bundle().copy_to(tmp_path)
     (tmp_path / "cosim" / "ccache.py").unlink()
     assert unresolved_imports(tmp_path) == {"cosim.compiled": {"cosim.ccache"},
-                                            "cosim.handshake": {"cosim.ccache"}}
+                                            "cosim.fmu.handshake": {"cosim.ccache"}}
 
 
 @pytest.mark.parametrize("host", sorted(HOSTS))
