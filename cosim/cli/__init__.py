@@ -37,7 +37,7 @@ def main(argv: list[str] | None = None) -> int:
 def _user_errors() -> tuple[type[BaseException], ...]:
     """Exceptions that mean invalid input: one line, exit status 2."""
     from ..config import ConfigError
-    from ..exchange.portmap import PortMapError
+    from ..plant.portmap import PortMapError
     from ..exchange.ssp.schema import SspError
     from ..fmu.archive import FmuArchiveError
     from ..sweep.spec import SpecError

@@ -1,10 +1,7 @@
 """Exchange with other tools: foreign plant FMUs, the controller FMU, SSP.
 
-* :mod:`cosim.exchange.portmap` - TOML port-map files: how a foreign plant FMU's
-  variables (names, units, current sign, cooling and fault-heat inputs, parameters) map
-  to the controller's signals; the master applies the map on the connections.
-* :mod:`cosim.exchange.check_plant` - ``cosim check-plant``: static checks of a plant FMU
-  against its map and a short open-loop sanity test.
+* port maps and ``cosim check-plant`` are in :mod:`cosim.plant` (re-exported here:
+  ``cosim.exchange.portmap``, ``cosim.exchange.check_plant``, the names below).
 * :mod:`cosim.exchange.pfmu` - building pythonfmu FMUs (foreign plants in
   ``models/foreign/``) with units and a complete ModelStructure.
 * :mod:`cosim.exchange.controller_fmu` - the controller stack as a Co-Simulation FMU
@@ -20,7 +17,7 @@ def __getattr__(name: str):
     """The port-map names, imported on first use: the controller FMU's worker imports
     this package and must not need the port-map reader (nor tomllib on Python 3.10)."""
     if name in __all__:
-        from cosim.exchange import portmap
+        from cosim.plant import portmap
 
         return getattr(portmap, name)
     raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

@@ -74,8 +74,8 @@ def _plant_fmu(path, option: str, interface: str | None = None, need_binary: boo
 
 
 def _cmd_check_plant(args) -> int:
-    from cosim.exchange.check_plant import check_plant
-    from cosim.exchange.portmap import PlantMap
+    from cosim.plant.check_plant import check_plant
+    from cosim.plant.portmap import PlantMap
 
     model = _controller_model(args.cell)
     pmap = PlantMap.load(args.map)
@@ -94,7 +94,7 @@ def _cmd_check_plant(args) -> int:
 
 
 def _parse_limits(items) -> dict:
-    from cosim.exchange.portmap import LIMIT_KEYS, PortMapError
+    from cosim.plant.portmap import LIMIT_KEYS, PortMapError
 
     out = {}
     for item in items or ():
@@ -114,7 +114,7 @@ def _cmd_identify(args) -> int:
     import warnings
 
     from cosim.exchange.identify import IdentificationError, identify, resolve_limits
-    from cosim.exchange.portmap import PlantMap
+    from cosim.plant.portmap import PlantMap
 
     # every input and output path checked before the experiments (minutes of simulation)
     pmap = PlantMap.load(args.map)
@@ -219,7 +219,7 @@ def _cmd_export_foreign(args) -> int:
 def _cmd_export_ssp(args) -> int:
     from cosim import build
     from cosim.exchange.controller_fmu import default_path, export_controller
-    from cosim.exchange.portmap import PlantMap
+    from cosim.plant.portmap import PlantMap
     from cosim.exchange.ssp import write_ssp
 
     # options and inputs first, then the output path, then the work
@@ -353,7 +353,7 @@ def configure(sub) -> None:
     p = sub.add_parser("check-plant", help="check a plant FMU against a port map (static checks "
                                            "+ open-loop sanity test)")
     p.add_argument("fmu", help="plant FMU (FMI 2.0/3.0, Co-Simulation or Model Exchange)")
-    p.add_argument("--map", required=True, help="port-map TOML (see cosim/exchange/portmap.py)")
+    p.add_argument("--map", required=True, help="port-map TOML (see cosim/plant/portmap.py)")
     p.add_argument("--soc0", type=number(ge=0, le=1), default=0.5,
                    help="initial SOC of the test [1], 0..1 (default 0.5)")
     p.add_argument("--cell", help="cell TOML of the controller's model (default the nominal cell)")

@@ -73,7 +73,7 @@ from cosim.exchange.identify_experiments import ExperimentError, Phase, Run, run
 from cosim.exchange.identify_fits import (HysteresisFit, OcvFit, PulseFit, RcFit, ThermalFit,
                                           fit_hysteresis, fit_rc, fit_rc_hysteresis, fit_thermal,
                                           joule_heat, pseudo_ocv, pulse_r0)
-from cosim.exchange.portmap import LIMIT_KEYS, PlantMap, PortMapError
+from cosim.plant.portmap import LIMIT_KEYS, PlantMap, PortMapError
 
 __all__ = ["identify", "Identification", "IdentificationError", "resolve_limits", "STEPS"]
 

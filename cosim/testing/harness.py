@@ -1,7 +1,7 @@
 """A plant FMU under test and the closed loop around a user's charger (what the
 ``cosim_plant`` and ``cosim_battery_fmu`` fixtures give).
 
-:class:`PlantUnderTest`: one plant FMU with its port map (:class:`cosim.exchange.portmap.PlantMap`)
+:class:`PlantUnderTest`: one plant FMU with its port map (:class:`cosim.plant.portmap.PlantMap`)
 and its cell file (given, beside the FMU, or identified: :mod:`cosim.testing.cells`);
 :meth:`~PlantUnderTest.instantiate` makes its block, :meth:`~PlantUnderTest.loop` runs a
 charger against it and returns a :class:`LoopResult`: the master's
@@ -13,7 +13,7 @@ The loop (base step 1 s by default) is the one of this project's studies
 (:mod:`cosim.scenarios.foreign_plants`): plant V_t, T -> charger; charger I_cmd -> plant I
 and T_inf_cmd -> plant T_inf (through the map); the charger's I is its own previous
 command; a charger block that declares ``initial_outputs`` starts after one rest step at
-zero current (:func:`cosim.exchange.portmap.rest_start`). Measurement noise (``noise=``)
+zero current (:func:`cosim.plant.portmap.rest_start`). Measurement noise (``noise=``)
 goes through :class:`cosim.sweep.runs.NoisySensor`; a fault (``fault=``) is a step of the
 plant's fault-heat input [W].
 
@@ -259,8 +259,8 @@ class PlantUnderTest:
 
     @cached_property
     def map(self):
-        """The port map (:class:`~cosim.exchange.portmap.PlantMap`)."""
-        from cosim.exchange.portmap import PlantMap
+        """The port map (:class:`~cosim.plant.portmap.PlantMap`)."""
+        from cosim.plant.portmap import PlantMap
 
         return PlantMap.load(self.map_path)
 
@@ -301,7 +301,7 @@ class PlantUnderTest:
 
     # ---- running it ----------------------------------------------------------------
     def instantiate(self, soc0: float | None = None, T0: float | None = None, name: str = "plant", **kw):
-        """The plant's block with its map applied (:class:`~cosim.exchange.portmap.MappedPlant`):
+        """The plant's block with its map applied (:class:`~cosim.plant.portmap.MappedPlant`):
         initial SOC ``soc0`` [1] and temperature ``T0`` [K] through the map's [initial]
         entries (None: the plant's own start values)."""
         if self.interface is not None:
@@ -325,7 +325,7 @@ class PlantUnderTest:
         Raises :class:`RunFailed` (an AssertionError naming the first broken bound, if any,
         and the error) if the co-simulation fails before ``t_end``."""
         from cosim.errors import CosimError
-        from cosim.exchange.portmap import rest_start
+        from cosim.plant.portmap import rest_start
         from cosim.fmu import FmuBlock
         from cosim.master import System
 

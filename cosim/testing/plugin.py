@@ -77,7 +77,7 @@ def plant_specs(folder: str | Path) -> list[PlantSpec]:
         pmap = fmu.with_suffix(".toml")
         if not pmap.is_file():
             raise pytest.UsageError(f"--cosim-plants {folder}: {fmu.name} has no port map {pmap.name} "
-                                    f"beside it (see cosim/exchange/portmap.py for the format)")
+                                    f"beside it (see cosim/plant/portmap.py for the format)")
         cell = fmu.with_name(f"{fmu.stem}_cell.toml")
         specs.append(PlantSpec(fmu.stem, fmu.resolve(), pmap.resolve(), cell.resolve() if cell.is_file() else None))
     return specs

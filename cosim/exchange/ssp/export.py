@@ -108,7 +108,7 @@ def write_ssp(path: str | os.PathLike, plant_fmu: str | os.PathLike,
     """Write the closed loop plant FMU <-> controller FMU as an SSP archive of
     ``ssp_version`` ("2.0" or "1.0"), its SSD validated against that version's schema.
 
-    ``plant_map``: a :class:`~cosim.exchange.portmap.PlantMap` for a foreign plant (its
+    ``plant_map``: a :class:`~cosim.plant.portmap.PlantMap` for a foreign plant (its
     conversions become ssc:LinearTransformation elements and its parameters/initial
     values parameter bindings); None: the plant has this project's names (I, T_inf, f,
     V_t, T, SOC) and ``soc0`` sets its ``SOC`` start value. ``T0`` [K]: initial
