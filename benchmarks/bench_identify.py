@@ -21,7 +21,7 @@ ECM = ROOT / "models" / "foreign" / "ecm2rc"
 
 
 def run(print_fn=print) -> dict:
-    from cosim.exchange.identify import identify
+    from cosim.identification.cell import identify
     from cosim.exchange.pfmu import build_fmu
 
     with tempfile.TemporaryDirectory(prefix="bench_identify_") as tmp:

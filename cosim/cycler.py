@@ -1,5 +1,5 @@
 """The project's battery cycler: the current source of the cell-lab experiments
-(:mod:`cosim.exchange.identify_experiments`) and of the year study's test bench
+(:mod:`cosim.identification.experiments`) and of the year study's test bench
 (:mod:`cosim.scenarios.cycling`), one :class:`Cycler` block running a list of
 :class:`Phase` entries.
 

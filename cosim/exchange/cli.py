@@ -113,7 +113,7 @@ def _cmd_identify(args) -> int:
     import re
     import warnings
 
-    from cosim.exchange.identify import IdentificationError, identify, resolve_limits
+    from cosim.identification.cell import IdentificationError, identify, resolve_limits
     from cosim.plant.portmap import PlantMap
 
     # every input and output path checked before the experiments (minutes of simulation)

@@ -434,7 +434,7 @@ def mismatch_thresholds(m, *, f_th: float = 2.0, soc_tol: float = 0.01, v_margin
 
 def _mismatch(rep, fmu, pmap, m, t, V, T, soc, k_rest, step):
     """Plant vs controller model: capacity, rest voltage at three SOCs, R0, mCp, hA."""
-    from cosim.exchange.identify_fits import _thermal_sim
+    from cosim.identification.fits import _thermal_sim
 
     tol = mismatch_thresholds(m)
     over = []

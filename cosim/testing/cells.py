@@ -1,5 +1,5 @@
 """The cell file a plant under test is checked against: given, beside the FMU, or
-identified by ``cosim identify`` (:func:`cosim.exchange.identify.identify`) and cached.
+identified by ``cosim identify`` (:func:`cosim.identification.cell.identify`) and cached.
 
 Order: the file given for every plant (``--cosim-cell``), else ``NAME_cell.toml`` beside
 ``NAME.fmu``, else an identification in co-simulation, cached on disk (pytest's cache
@@ -49,7 +49,7 @@ def _identification_code() -> list[Path]:
     import inspect
 
     import cosim.cell
-    from cosim.exchange.identify import identify
+    from cosim.identification.cell import identify
 
     folder = Path(inspect.getsourcefile(identify)).parent
     return sorted(folder.glob("*.py")) + [Path(inspect.getsourcefile(cosim.cell))]
@@ -129,7 +129,7 @@ class CellFiles:
 
 
 def _identify(name: str, fmu: Path, map_path: Path, folder: Path, digest: str) -> tuple[str, ...]:
-    from cosim.exchange.identify import identify
+    from cosim.identification.cell import identify
 
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
