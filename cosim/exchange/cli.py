@@ -1,4 +1,4 @@
-"""Subcommands of ``cosim`` for exchange with other tools (issue 6).
+"""Subcommands of ``cosim`` for exchange with other tools (foreign plants, the controller FMU, SSP).
 
 * ``cosim check-plant FMU --map MAP.toml [--soc0 0.5] [--cell CELL.toml] [--strict]``
 * ``cosim identify FMU --map MAP.toml --out CELL.toml [--report R.md] [--limit KEY=VALUE]``
@@ -19,6 +19,8 @@ from __future__ import annotations
 import os
 import sys
 from pathlib import Path
+
+from cosim.cli.common import UsageError, input_file, number, output_file
 
 #: plant name -> (slave script, port map), relative to the model sources (cosim.resources.models_dir)
 FOREIGN = {
@@ -49,7 +51,6 @@ def _controller_model(cell):
 def _cell(path, option: str = "--cell"):
     """The cell file of ``--cell`` loaded and checked before any work (one-line error)."""
     from cosim.cell import load_cell
-    from cosim.cli import UsageError, input_file
 
     input_file(path, option, "cell file")
     try:
@@ -63,8 +64,7 @@ def _plant_fmu(path, option: str, interface: str | None = None, need_binary: boo
     """Check a plant FMU before any work: it exists, is a sound archive (CRCs included), has
     a valid model description and (``need_binary``) a binary for this platform (one-line
     error, exit 2)."""
-    from cosim import archive
-    from cosim.cli import UsageError, input_file
+    from cosim.fmu import archive
 
     input_file(path, option, "FMU")
     try:
@@ -74,8 +74,8 @@ def _plant_fmu(path, option: str, interface: str | None = None, need_binary: boo
 
 
 def _cmd_check_plant(args) -> int:
-    from cosim.exchange.check_plant import check_plant
-    from cosim.exchange.portmap import PlantMap
+    from cosim.plant.check_plant import check_plant
+    from cosim.plant.portmap import PlantMap
 
     model = _controller_model(args.cell)
     pmap = PlantMap.load(args.map)
@@ -94,7 +94,7 @@ def _cmd_check_plant(args) -> int:
 
 
 def _parse_limits(items) -> dict:
-    from cosim.exchange.portmap import LIMIT_KEYS, PortMapError
+    from cosim.plant.portmap import LIMIT_KEYS, PortMapError
 
     out = {}
     for item in items or ():
@@ -113,9 +113,8 @@ def _cmd_identify(args) -> int:
     import re
     import warnings
 
-    from cosim.cli import output_file
-    from cosim.exchange.identify import IdentificationError, identify, resolve_limits
-    from cosim.exchange.portmap import PlantMap
+    from cosim.identification.cell import IdentificationError, identify, resolve_limits
+    from cosim.plant.portmap import PlantMap
 
     # every input and output path checked before the experiments (minutes of simulation)
     pmap = PlantMap.load(args.map)
@@ -174,7 +173,6 @@ def _check_interpreter(python: str) -> None:
     import shutil
     import subprocess
 
-    from cosim.cli import UsageError
 
     exe = shutil.which(python) if os.sep not in python else (python if os.access(python, os.X_OK) else None)
     if exe is None or not os.path.isfile(exe):
@@ -191,7 +189,6 @@ def _check_interpreter(python: str) -> None:
 
 
 def _cmd_export_controller(args) -> int:
-    from cosim.cli import output_file
     from cosim.exchange.controller_fmu import default_path, export_controller
 
     targets = controller_targets(args.out, args.fmi)
@@ -221,9 +218,8 @@ def _cmd_export_foreign(args) -> int:
 
 def _cmd_export_ssp(args) -> int:
     from cosim import build
-    from cosim.cli import UsageError, input_file, output_file
     from cosim.exchange.controller_fmu import default_path, export_controller
-    from cosim.exchange.portmap import PlantMap
+    from cosim.plant.portmap import PlantMap
     from cosim.exchange.ssp import write_ssp
 
     # options and inputs first, then the output path, then the work
@@ -276,10 +272,9 @@ def _cmd_export_ssp(args) -> int:
 def _cmd_run_ssp(args) -> int:
     import numpy as np
 
-    from cosim.cli import UsageError, input_file, output_file
     from cosim.exchange.ssp import read_ssp, run_ssp, simulate_with_fmpy
     from cosim.exchange.ssp.run import variable_problem
-    from cosim.recorder import write_csv
+    from cosim.master.observers import write_csv
 
     def note(msg):
         print(f"cosim run-ssp: {msg}", file=sys.stderr)
@@ -337,7 +332,6 @@ def _guard(fn):
 
     @functools.wraps(fn)
     def run(args):
-        from cosim.cli import UsageError
         from cosim.exchange.controller_fmu import ControllerBuildError
         from cosim.exchange.pfmu import BuildError
         from cosim.master import CosimError
@@ -356,11 +350,10 @@ def _guard(fn):
 
 def configure(sub) -> None:
     """Add the exchange subcommands to the ``cosim`` subparsers ``sub``."""
-    from cosim.cli import number
     p = sub.add_parser("check-plant", help="check a plant FMU against a port map (static checks "
                                            "+ open-loop sanity test)")
     p.add_argument("fmu", help="plant FMU (FMI 2.0/3.0, Co-Simulation or Model Exchange)")
-    p.add_argument("--map", required=True, help="port-map TOML (see cosim/exchange/portmap.py)")
+    p.add_argument("--map", required=True, help="port-map TOML (see cosim/plant/portmap.py)")
     p.add_argument("--soc0", type=number(ge=0, le=1), default=0.5,
                    help="initial SOC of the test [1], 0..1 (default 0.5)")
     p.add_argument("--cell", help="cell TOML of the controller's model (default the nominal cell)")
