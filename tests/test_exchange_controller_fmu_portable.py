@@ -200,6 +200,15 @@ def test_bundle_is_closed_and_derived_from_the_code(tmp_path):
             "cosim/data/lfp_1p1ah.toml", "cosim/tomlsubset.py"} <= names
     assert any(n.startswith("cosim/_compiled/") and n.endswith(".c") for n in names)  # the compiled stack
     assert not any(n.endswith((".pyc", ".so")) or "/_models/" in n for n in names)
+    # the compiled stack is all of its modules or none: every one travels, and the copy's
+    # sources give the digest its C files were made from (else the worker runs Python)
+    from cosim.compiled import MODULES
+
+    assert set(MODULES) <= set(b.modules)
+    stale = subprocess.run([sys.executable, "-B", "-I", "-c", "import sys; sys.path.insert(0, sys.argv[1]); "
+                            "import cosim.compiled as c; print(c.stale())", str(tmp_path)],
+                           capture_output=True, text=True, cwd=tmp_path, check=False)
+    assert (stale.returncode, stale.stdout.strip()) == (0, "[]"), stale.stderr
     # what the worker really imports is inside the bundle (checked in a clean interpreter)
     code = ("import sys; sys.path.insert(0, sys.argv[1]); import runpy; "
             "from cosim.exchange.controller_core import ControllerCore; c = ControllerCore(); "

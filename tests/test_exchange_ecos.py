@@ -23,24 +23,32 @@ def _ecospy():
     return ecospy
 
 
-def test_plant_and_controller_fmus_in_ecos_end_at_the_masters_soc(battery_fmu, tmp_path):
-    """Algorithms differ: both step the two FMUs as Co-Simulation slaves on the same 1 s
-    grid, but ecos' fixed-step algorithm is a Jacobi scheme (every model steps from t to
-    t + h with the inputs taken from the others' outputs at t), while the master's default
-    is Gauss-Seidel in the order the blocks were added (the controller steps first; the
-    plant is then stepped with the command the controller has just computed from the
-    plant's measurements at t). Over half an hour of LQ charging both end within 1e-4 of
-    SOC (measured: 3.4e-5; the controller's input I is left unconnected in both)."""
-    ecospy = _ecospy()
-    ctrl = export_controller(tmp_path / "ChargeController.fmu", 2)
-    s = System(STEP)
+def _master(ctrl, battery_fmu, method: str):
+    s = System(STEP, method=method)
     s.add(FmuBlock("ctrl", ctrl))
     s.add(FmuBlock("plant", battery_fmu))
     for a, b in LOOP:
         s.connect(a, b)
-    ours = s.run(T_END)
+    res = s.run(T_END)
     s.close()
-    soc_master = float(ours.final("plant.SOC"))
+    return float(res["plant.SOC"][0]), float(res.final("plant.SOC"))
+
+
+def test_plant_and_controller_fmus_in_ecos_end_at_the_masters_soc(battery_fmu, tmp_path):
+    """Both step the two FMUs as Co-Simulation slaves on the same 1 s grid. ecos' fixed-step
+    algorithm is a Jacobi scheme (every model steps from t to t + h with the inputs taken
+    from the others' outputs at t): the master with ``method="jacobi"`` is the same
+    algorithm and ends at the same SOC (measured: the same double). The master's default is
+    Gauss-Seidel in the order the blocks were added (the controller steps first; the plant
+    is then stepped with the command the controller has just computed from the plant's
+    measurements at t): one step less of delay in the loop, which moves the end of half an
+    hour of LQ charging by a few 1e-4 of SOC (measured 3.5e-4; the limiter's measured
+    voltage trend sees the command one step later under Jacobi). The controller's input I
+    is left unconnected in both."""
+    ecospy = _ecospy()
+    ctrl = export_controller(tmp_path / "ChargeController.fmu", 2)
+    soc0, soc_jacobi = _master(ctrl, battery_fmu, "jacobi")
+    _, soc_gauss_seidel = _master(ctrl, battery_fmu, "gauss-seidel")
 
     with ecospy.EcosSimulationStructure() as structure:
         structure.add_model("ctrl", str(ctrl))
@@ -53,6 +61,7 @@ def test_plant_and_controller_fmus_in_ecos_end_at_the_masters_soc(battery_fmu, t
             assert sim.get_time() == pytest.approx(T_END)
             soc_ecos = sim.get_real("plant::SOC")
             sim.terminate()
-    soc0 = float(ours["plant.SOC"][0])
-    assert soc_master - soc0 > 0.2  # a real charge, not a loop that does nothing
-    assert abs(soc_ecos - soc_master) <= 1e-4, (soc_ecos, soc_master)
+    assert soc_jacobi - soc0 > 0.2  # a real charge, not a loop that does nothing
+    assert abs(soc_ecos - soc_jacobi) <= 1e-12, (soc_ecos, soc_jacobi)  # the same algorithm
+    # the other algorithm: the same charge to within the loop's one step of delay
+    assert 0.0 < abs(soc_ecos - soc_gauss_seidel) <= 1e-3, (soc_ecos, soc_gauss_seidel)

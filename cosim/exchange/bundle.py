@@ -131,7 +131,15 @@ class Bundle:
     @classmethod
     def of(cls, start: str, root: Path = _PKG_DIR) -> Bundle:
         root = Path(root)
-        modules = sorted(import_closure(start, root))
+        closure = import_closure(start, root)
+        if "cosim.compiled" in closure:
+            # the compiled stack is every module of MODULES or none (one digest covers
+            # their sources), so a bundle that can compile it ships all of them
+            from cosim.compiled import MODULES
+
+            for m in MODULES:
+                closure |= import_closure(m, root)
+        modules = sorted(closure)
         files: set[Path] = set()
         for m in modules:
             f = _module_file(m, root)
