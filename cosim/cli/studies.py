@@ -16,7 +16,7 @@ __all__ = ["STUDY_HELP", "configure"]
 STUDY_HELP = {
     "charge": "one charge 0.6 -> 0.98: LQ vs CC-CV 0.5/1/2C",
     "aging-fit": "least-squares identification of Eqs. (5)-(6) from blast-lite",
-    "year": "Figs. 5 and 7: one year of continuous cycling, 4 protocols",
+    "year": "Figs. 5 and 7: one year of continuous cycling: CC-CV 0.25-3C, LQ, health-aware",
     "year-check": "representative cycles vs every cycle co-simulated over one month",
     "usage": "a year of daily driving at 25 C and 35 C: CC-CV, scheduled CC-CV, LQ, health-aware",
     "uncertainty": "Fig. 6: month-six optimal current with R1*C1 and theta errors",
