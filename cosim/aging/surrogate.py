@@ -508,9 +508,10 @@ regenerate with ``python -m cosim.aging.surrogate --write-coefficients``.
 
 Fit at generation: R^2 {r2}; rows {report.rows}.
 """
-from .surrogate import SurrogateCoefficients
 
-IDENTIFIED = SurrogateCoefficients(
+# the fields of cosim.aging.surrogate.SurrogateCoefficients (plain data: this module
+# imports nothing, so the module that loads it is not imported back)
+IDENTIFIED = dict(
     b={tuple(c.b)!r},
     m={tuple(c.m)!r},
     beta={tuple(c.beta)!r},
@@ -530,7 +531,7 @@ def identified() -> AgingSurrogate:
     """The surrogate with the committed coefficients."""
     from .surrogate_coefficients import IDENTIFIED
 
-    return AgingSurrogate(IDENTIFIED)
+    return AgingSurrogate(SurrogateCoefficients(**IDENTIFIED))
 
 
 def main(argv=None) -> int:

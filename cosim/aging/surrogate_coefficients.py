@@ -7,9 +7,10 @@ regenerate with ``python -m cosim.aging.surrogate --write-coefficients``.
 
 Fit at generation: R^2 calendar_q_log_rate 0.971, calendar_r_log_rate 1.000, cycle_q_level 0.987, cycle_r_rate 0.979; rows {'calendar': 2880, 'cycle_q': 1201, 'cycle_r': 1201}.
 """
-from .surrogate import SurrogateCoefficients
 
-IDENTIFIED = SurrogateCoefficients(
+# the fields of cosim.aging.surrogate.SurrogateCoefficients (plain data: this module
+# imports nothing, so the module that loads it is not imported back)
+IDENTIFIED = dict(
     b=(-23.524893597770156, -3.11078450341218, 1.6646026023566771, -7.368217377937163, 3.980295743173114, -2.061588277191707),
     m=(0.19857166688610486, 1.306088071319622, -0.7339290792240465),
     beta=(0.09519854252249035, 0.1410343979297038, -0.36702769252224293, 0.13444419690792428, -0.220600647136104),
