@@ -50,7 +50,13 @@ def test_charge_prints_its_key_numbers_and_reports_them_with_their_precision(tmp
         def __getitem__(self, name):
             return self.sig[name]
 
-    t_rp, dip = first_minute_replan(_R(read_csv(tmp_path / "charge_optimal.csv")))
-    assert 1.0 < t_rp < 300.0 and 0.0 < dip < 0.1
+    replan = first_minute_replan(_R(read_csv(tmp_path / "charge_optimal.csv")))
     m = re.search(r"up to ([\d.]+) % below the constant optimum, back at (\d+) s", report)
-    assert m and m.groups() == (f"{dip * 100:.1f}", f"{t_rp:.0f}")
+    if replan is None:
+        # no re-plan lifts the current by 0.5 % in the first minutes (a re-plan continues
+        # from the command in force): the report has no such paragraph
+        assert m is None
+    else:
+        t_rp, dip = replan
+        assert 1.0 < t_rp < 300.0 and 0.0 < dip < 0.1
+        assert m and m.groups() == (f"{dip * 100:.1f}", f"{t_rp:.0f}")
