@@ -4,7 +4,6 @@ of state blocks, and the start-up order with the loops settled at t0 (module doc
 of :mod:`cosim.master`: "Feedthrough and algebraic loops", "Initialization")."""
 from __future__ import annotations
 
-import sys
 from dataclasses import dataclass
 
 from ..errors import AlgebraicLoopError, InitializationLoopError
@@ -193,35 +192,8 @@ def init_loop_error(step: InitStep, what: str, t0: float) -> InitializationLoopE
 
 def check_loops(bl: list[BlockInfo], ft: list[BlockInfo], hard: dict[int, list[Conn]]) -> None:
     """Tarjan SCC on the direct edges; raise AlgebraicLoopError for a cycle."""
-    idx_of, low, on, stack, counter = {}, {}, set(), [], [0]
-    sccs = []
     adj = {i: [c.dst_b for c in cs] for i, cs in hard.items()}
-    sys.setrecursionlimit(max(sys.getrecursionlimit(), 10 * len(ft) + 100))
-
-    def strong(v):
-        idx_of[v] = low[v] = counter[0]
-        counter[0] += 1
-        stack.append(v)
-        on.add(v)
-        for w in adj[v]:
-            if w not in idx_of:
-                strong(w)
-                low[v] = min(low[v], low[w])
-            elif w in on:
-                low[v] = min(low[v], idx_of[w])
-        if low[v] == idx_of[v]:
-            comp = []
-            while True:
-                w = stack.pop()
-                on.discard(w)
-                comp.append(w)
-                if w == v:
-                    break
-            sccs.append(comp)
-
-    for b in ft:
-        if b.idx not in idx_of:
-            strong(b.idx)
+    sccs = strong_components([b.idx for b in ft], adj)
     for comp in sccs:
         cs = set(comp)
         if len(comp) == 1 and comp[0] not in adj[comp[0]]:
