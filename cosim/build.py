@@ -566,6 +566,15 @@ def fmi_include_dir() -> Path:
     return d
 
 
+def hash_fmi_headers(h) -> None:
+    """Feed the standard FMI headers' bytes (sorted by name) into the hash ``h``: a
+    build's cache key changes when fmpy ships other headers."""
+    headers = fmi_include_dir()
+    for name in sorted(os.listdir(headers)):
+        if name.endswith(".h"):
+            h.update((headers / name).read_bytes())
+
+
 def platform_dirs() -> tuple[str, str]:
     """(FMI 2.0, FMI 3.0) binaries folder names of this platform."""
     machine = platform.machine().lower()

@@ -61,10 +61,7 @@ def _digest(folder: Path, version: str) -> str:
     for f in _inputs(folder, version) + [Path(build.__file__), Path(__file__)]:
         h.update(f.name.encode())
         h.update(f.read_bytes())
-    headers = build.fmi_include_dir()
-    for name in sorted(os.listdir(headers)):
-        if name.endswith(".h"):
-            h.update((headers / name).read_bytes())
+    build.hash_fmi_headers(h)
     return h.hexdigest()
 
 

@@ -49,10 +49,7 @@ def host_path(out_dir: Path | None = None) -> Path:
     for f in _sources():
         h.update(f.name.encode())
         h.update(f.read_bytes())
-    headers = build.fmi_include_dir()
-    for name in sorted(os.listdir(headers)):
-        if name.endswith(".h"):
-            h.update((headers / name).read_bytes())
+    build.hash_fmi_headers(h)
     return Path(out_dir or ccache.cache_dir()) / f"cosim-host-{h.hexdigest()[:16]}"
 
 
